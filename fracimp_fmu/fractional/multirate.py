@@ -13,16 +13,14 @@ from dataclasses import dataclass, field
 import numpy as np
 from scipy import signal
 
+from ..checks import integer_at_least, positive
+
 __all__ = ["MultirateFilter", "hold_response", "check_rate", "pole_radius"]
 
 
 def check_rate(T, rate_ratio):
     """Validate the slow period ``T`` [s] and the integer rate ratio; return them."""
-    if not (np.isfinite(T) and T > 0):
-        raise ValueError(f"T = {T!r} must be a finite period > 0 s")
-    if int(rate_ratio) != rate_ratio or rate_ratio < 1:
-        raise ValueError(f"rate_ratio = {rate_ratio!r} must be an integer >= 1")
-    return float(T), int(rate_ratio)
+    return positive("T", T, "s"), integer_at_least("rate_ratio", rate_ratio, 1)
 
 
 def hold_response(x, m):

@@ -8,6 +8,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from ..checks import in_range, positive
+
 __all__ = ["Target", "integrator", "differentiator", "lowpass"]
 
 
@@ -58,27 +60,16 @@ class Target:
         return f"({self.tau:g} s + 1)^-{self.order:g}"
 
 
-def _check_order(name, value, lo, hi, hi_inclusive=False):
-    value = float(value)
-    ok = lo < value < hi or (hi_inclusive and value == hi)
-    if not np.isfinite(value) or not ok:
-        right = "]" if hi_inclusive else ")"
-        raise ValueError(f"{name} = {value!r} is outside the allowed range ({lo:g}, {hi:g}{right}")
-    return value
-
-
 def integrator(r):
     """Target ``1/s^r`` with ``0 < r < 2``."""
-    return Target("integrator", _check_order("r", r, 0.0, 2.0))
+    return Target("integrator", in_range("r", r, 0.0, 2.0))
 
 
 def differentiator(r):
     """Target ``s^r`` with ``0 < r < 2``."""
-    return Target("differentiator", _check_order("r", r, 0.0, 2.0))
+    return Target("differentiator", in_range("r", r, 0.0, 2.0))
 
 
 def lowpass(q, tau):
     """Target ``(tau s + 1)^-q`` with ``q > 0`` and ``tau > 0`` [s]."""
-    q = _check_order("q", q, 0.0, np.inf)
-    tau = _check_order("tau", tau, 0.0, np.inf)
-    return Target("lowpass", q, tau)
+    return Target("lowpass", positive("q", q), positive("tau", tau, "s"))

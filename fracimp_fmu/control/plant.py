@@ -1,0 +1,82 @@
+"""The 1-DOF motor-driven mass both controllers act on: ``M v' = F_m + F_h - B v``, ``x' = v``.
+
+Integrated exactly for inputs held over each step (zero-order-hold discretisation), for any step size.
+"""
+
+import math
+
+import numpy as np
+
+from ..checks import finite, nonnegative, positive
+from .core import Param, Port
+
+__all__ = ["MotorPlant", "zoh_step"]
+
+
+def zoh_step(M, B, h, x, v, F):
+    """Exact state after ``h`` seconds with the total force ``F`` held constant; returns ``(x, v)``."""
+    if B == 0.0:
+        return x + v * h + 0.5 * F * h * h / M, v + F * h / M
+    tau = M / B
+    g = -math.expm1(-h / tau)  # 1 - exp(-h/tau), accurate for small h/tau
+    v_inf = F / B
+    return x + v_inf * h + (v - v_inf) * tau * g, v + (v_inf - v) * g
+
+
+class MotorPlant:
+    """Motor-driven mass with viscous friction.
+
+    Parameters
+    ----------
+    M : float
+        Mass [kg], ``> 0``.
+    B : float
+        Viscous friction [N s/m], ``>= 0``.
+    x0, v0 : float
+        Initial position [m] and velocity [m/s].
+
+    Notes
+    -----
+    The outputs ``x`` and ``v`` are states, so they do not depend directly on the inputs (no direct
+    feedthrough).
+    """
+
+    INPUTS = (Port("F_m", "N", "motor force"), Port("F_h", "N", "human (external) force"))
+    OUTPUTS = (Port("x", "m", "position"), Port("v", "m/s", "velocity"))
+    PARAMETERS = (
+        Param("M", 0.5, "kg", "mass", "(0, inf)"),
+        Param("B", 1.0, "N.s/m", "viscous friction", "[0, inf)"),
+        Param("x0", 0.0, "m", "initial position", "finite"),
+        Param("v0", 0.0, "m/s", "initial velocity", "finite"),
+    )
+    inputs = tuple(p.name for p in INPUTS)
+    outputs = tuple(p.name for p in OUTPUTS)
+
+    def __init__(self, M=0.5, B=1.0, x0=0.0, v0=0.0):
+        self.M = positive("M", M, "kg")
+        self.B = nonnegative("B", B, "N s/m")
+        self.x0 = finite("x0", x0)
+        self.v0 = finite("v0", v0)
+        self.reset()
+
+    def reset(self):
+        self.state = {"xv": np.array([self.x0, self.v0])}
+
+    @property
+    def x(self):
+        return float(self.state["xv"][0])
+
+    @property
+    def v(self):
+        return float(self.state["xv"][1])
+
+    def step(self, h, F_m, F_h):
+        """Advance ``h`` seconds with both forces [N] held; returns ``(x, v)``."""
+        self.state["xv"][:] = zoh_step(self.M, self.B, h, self.x, self.v, F_m + F_h)
+        return self.x, self.v
+
+    def get_state(self):
+        return {key: value.copy() for key, value in self.state.items()}
+
+    def set_state(self, state):
+        self.state = {key: np.array(value, dtype=float, copy=True) for key, value in state.items()}
