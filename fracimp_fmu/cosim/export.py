@@ -1,0 +1,153 @@
+"""Export a system so other tools run it: SSP 1.0 (``.ssp``) and the OSP system structure libcosim reads.
+
+Parameter overrides and *constant* input signals become initial values / parameter bindings. Time-varying
+signals have no place in either format: exporting a system that has one raises ``ValueError`` naming it.
+"""
+
+import os
+import shutil
+import zipfile
+from pathlib import Path
+from xml.sax.saxutils import quoteattr
+
+from .validate import read_descriptions
+
+__all__ = ["to_osp", "to_ssp"]
+
+
+def _initial_values(system, descriptions):
+    """``{instance: [(variable, type, value)]}`` from parameters and constant signals."""
+    values = {i.name: [] for i in system.instances}
+    for inst in system.instances:
+        md_vars = {v.name: v for v in descriptions[inst.name].modelVariables}
+        for name, value in inst.parameters.items():
+            values[inst.name].append((name, md_vars[name].type, value))
+    for target, signal in system.inputs.items():
+        if signal.kind != "constant":
+            raise ValueError(f"input {target!r} is driven by a {signal.kind} signal, which SSP/OSP files cannot "
+                             f"hold; only constant inputs export")
+        inst, _, var = target.partition(".")
+        values[inst].append((var, "Real", signal.params["value"]))
+    return values
+
+
+def _value_xml(ns, vtype, value):
+    if vtype == "Boolean":
+        value = "true" if value else "false"
+    elif vtype == "Real":
+        value = repr(float(value))
+    tag = "Integer" if vtype == "Enumeration" else vtype
+    return f"<{ns}{tag} value={quoteattr(str(value))}/>"
+
+
+def to_osp(system, path, copy_fmus=False):
+    """Write ``OspSystemStructure.xml`` for libcosim (``path`` is a file or a directory).
+
+    FMU sources are written relative to the file; with ``copy_fmus`` the FMUs are copied beside it.
+    """
+    path = Path(path)
+    if path.is_dir() or not path.suffix:
+        path.mkdir(parents=True, exist_ok=True)
+        path = path / "OspSystemStructure.xml"
+    descriptions, problems = read_descriptions(system)
+    if problems:
+        raise ValueError("; ".join(problems))
+    values = _initial_values(system, descriptions)
+    base = min(i.step for i in system.instances)
+    lines = ['<?xml version="1.0" encoding="utf-8"?>',
+             '<OspSystemStructure xmlns="http://opensimulationplatform.com/MSMI/OSPSystemStructure" version="0.1">',
+             f"  <StartTime>{system.start_time!r}</StartTime>",
+             f"  <BaseStepSize>{base!r}</BaseStepSize>",
+             "  <Algorithm>fixedStep</Algorithm>",
+             "  <Simulators>"]
+    for inst in system.instances:
+        source = _fmu_source(inst.fmu, path.parent, copy_fmus)
+        lines.append(f"    <Simulator name={quoteattr(inst.name)} source={quoteattr(source)} "
+                     f"stepSize={quoteattr(repr(inst.step))}>")
+        lines.append("      <InitialValues>")
+        for var, vtype, value in values[inst.name]:
+            lines.append(f"        <InitialValue variable={quoteattr(var)}>{_value_xml('', vtype, value)}</InitialValue>")
+        lines += ["      </InitialValues>", "    </Simulator>"]
+    lines += ["  </Simulators>", "  <Connections>"]
+    for c in system.connections:
+        (si, _, sv), (ti, _, tv) = c.source.partition("."), c.target.partition(".")
+        lines += ["    <VariableConnection>",
+                  f"      <Variable simulator={quoteattr(si)} name={quoteattr(sv)}/>",
+                  f"      <Variable simulator={quoteattr(ti)} name={quoteattr(tv)}/>",
+                  "    </VariableConnection>"]
+    lines += ["  </Connections>", "</OspSystemStructure>", ""]
+    path.write_text("\n".join(lines))
+    return path
+
+
+def _fmu_source(fmu, directory, copy):
+    fmu = Path(fmu).resolve()
+    if copy:
+        shutil.copy2(fmu, directory / fmu.name)
+        return fmu.name
+    return Path(os.path.relpath(fmu, directory.resolve())).as_posix()
+
+
+def to_ssp(system, path):
+    """Write an SSP 1.0 archive (``SystemStructure.ssd`` + the FMUs under ``resources/``)."""
+    path = Path(path)
+    descriptions, problems = read_descriptions(system)
+    if problems:
+        raise ValueError("; ".join(problems))
+    values = _initial_values(system, descriptions)
+    connected = {}
+    for c in system.connections:
+        for name in (c.source, c.target):
+            inst, _, var = name.partition(".")
+            connected.setdefault(inst, set()).add(var)
+    lines = ['<?xml version="1.0" encoding="UTF-8"?>',
+             '<ssd:SystemStructureDescription version="1.0" name="fracimp-system"',
+             '    xmlns:ssd="http://ssp-standard.org/SSP1/SystemStructureDescription"',
+             '    xmlns:ssc="http://ssp-standard.org/SSP1/SystemStructureCommon"',
+             '    xmlns:ssv="http://ssp-standard.org/SSP1/SystemStructureParameterValues">',
+             '  <ssd:System name="root">',
+             "    <ssd:Elements>"]
+    resources = {}
+    for inst in system.instances:
+        fmu = Path(inst.fmu).resolve()
+        resources.setdefault(str(fmu), f"resources/{len(resources)}_{fmu.name}")
+        lines.append(f"      <ssd:Component name={quoteattr(inst.name)} type=\"application/x-fmu-sharedlibrary\" "
+                     f"source={quoteattr(resources[str(fmu)])}>")
+        md_vars = {v.name: v for v in descriptions[inst.name].modelVariables}
+        ports = [v for v in descriptions[inst.name].modelVariables if v.causality in ("input", "output")]
+        if ports:
+            lines.append("        <ssd:Connectors>")
+            for v in ports:
+                tag = "Integer" if v.type == "Enumeration" else v.type
+                lines.append(f"          <ssd:Connector name={quoteattr(v.name)} kind={quoteattr(v.causality)}>"
+                             f"<ssc:{tag}/></ssd:Connector>")
+            lines.append("        </ssd:Connectors>")
+        if values[inst.name]:
+            lines += ["        <ssd:ParameterBindings>", "          <ssd:ParameterBinding>",
+                      "            <ssd:ParameterValues>",
+                      '              <ssv:ParameterSet version="1.0" name="parameters">',
+                      "                <ssv:Parameters>"]
+            for var, vtype, value in values[inst.name]:
+                vtype = md_vars[var].type if var in md_vars else vtype
+                lines.append(f"                  <ssv:Parameter name={quoteattr(var)}>"
+                             f"{_value_xml('ssv:', vtype, value)}</ssv:Parameter>")
+            lines += ["                </ssv:Parameters>", "              </ssv:ParameterSet>",
+                      "            </ssd:ParameterValues>", "          </ssd:ParameterBinding>",
+                      "        </ssd:ParameterBindings>"]
+        lines.append("      </ssd:Component>")
+    lines.append("    </ssd:Elements>")
+    if system.connections:
+        lines.append("    <ssd:Connections>")
+        for c in system.connections:
+            (si, _, sv), (ti, _, tv) = c.source.partition("."), c.target.partition(".")
+            lines.append(f"      <ssd:Connection startElement={quoteattr(si)} startConnector={quoteattr(sv)} "
+                         f"endElement={quoteattr(ti)} endConnector={quoteattr(tv)}/>")
+        lines.append("    </ssd:Connections>")
+    lines += ["  </ssd:System>",
+              f'  <ssd:DefaultExperiment startTime="{system.start_time!r}" stopTime="{system.stop_time!r}"/>',
+              "</ssd:SystemStructureDescription>", ""]
+    with zipfile.ZipFile(path, "w", zipfile.ZIP_DEFLATED) as z:
+        z.writestr("SystemStructure.ssd", "\n".join(lines))
+        for fmu, arcname in resources.items():
+            z.write(fmu, arcname)
+    return path

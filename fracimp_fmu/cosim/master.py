@@ -1,0 +1,375 @@
+"""The multirate master: runs any FMI 2.0 co-simulation FMUs on an integer-tick clock (DESIGN.md §6).
+
+Jacobi transfer with zero-order hold by default: at a clock time, every instance due to step reads the
+latest outputs of its sources (those after the sources' last completed steps), then all due instances
+step; the result does not depend on the order instances are listed. ``gauss-seidel`` steps the due
+instances one after another in ``system.order``, each reading the freshest outputs.
+
+Time is ``ticks / ticks_per_second`` with integer ticks (1 ns by default) and a step is the difference of
+its two end times, the arithmetic libcosim uses, so the two masters hand FMUs bit-identical times. An instance takes a step only if it ends at or before
+the stop time.
+"""
+
+import ctypes
+import math
+import shutil
+import sys
+import tempfile
+import time as _time
+from ctypes import POINTER, byref, c_double, c_int, c_uint, c_void_p
+
+import numpy as np
+from fmpy import extract
+from fmpy.fmi1 import calloc, free
+from fmpy.fmi2 import (FMU2Slave, fmi2CallbackAllocateMemoryTYPE, fmi2CallbackFreeMemoryTYPE,
+                       fmi2CallbackFunctions, fmi2CallbackLoggerTYPE)
+
+from .result import Result
+from .validate import clock_ticks, validate_system
+
+__all__ = ["CosimError", "run_system"]
+
+STATUS = ["OK", "Warning", "Discard", "Error", "Fatal", "Pending"]
+
+
+class CosimError(RuntimeError):
+    """An FMU failed: names the instance, the FMI call, the time and the FMU's own log messages."""
+
+    def __init__(self, instance, call, time, status, messages):
+        self.instance, self.call, self.time, self.status, self.messages = instance, call, time, status, messages
+        label = STATUS[status] if 0 <= status < len(STATUS) else f"status {status}"
+        text = f"instance {instance!r}: {call} returned {label} at t = {time!r} s"
+        if messages:
+            text += "; FMU log: " + " | ".join(messages[-5:])
+        super().__init__(text)
+
+
+class _Log:
+    """Collects FMU log messages per instance; never formats them (a '%' in a message is just text)."""
+
+    def __init__(self, sink):
+        self.sink = sink
+        self.messages = {}
+        self.callback = fmi2CallbackLoggerTYPE(self._log)
+
+    def _log(self, env, instance, status, category, message):
+        name = (instance or b"?").decode("utf-8", "replace")
+        text = (message or b"").decode("utf-8", "replace")
+        self.messages.setdefault(name, []).append(text)
+        if self.sink is not None:
+            label = STATUS[status] if 0 <= status < len(STATUS) else str(status)
+            self.sink.write(f"[{label}] {name}: {text}\n")
+
+
+class _Slave:
+    """One running instance: the fmpy object plus the raw C entry points used in the stepping loop."""
+
+    def __init__(self, inst, md, unzipdir, callbacks, logging_on):
+        self.name = inst.name
+        self.md = md
+        self.vars = {v.name: v for v in md.modelVariables}
+        self.fmu = FMU2Slave(guid=md.guid, unzipDirectory=unzipdir,
+                             modelIdentifier=md.coSimulation.modelIdentifier, instanceName=inst.name)
+        self.fmu.instantiate(callbacks=callbacks, loggingOn=logging_on)
+        self.c = self.fmu.component
+        dll = self.fmu.dll
+        self.do_step = dll.fmi2DoStep
+        self.do_step.argtypes = [c_void_p, c_double, c_double, c_int]
+        self.do_step.restype = c_int
+        self.get_real = dll.fmi2GetReal
+        self.set_real = dll.fmi2SetReal
+        for f in (self.get_real, self.set_real):
+            f.argtypes = [c_void_p, POINTER(c_uint), ctypes.c_size_t, POINTER(c_double)]
+            f.restype = c_int
+        self.fatal = False
+        self.initialized = False
+
+    def vr_array(self, names):
+        return (c_uint * len(names))(*[self.vars[n].valueReference for n in names])
+
+
+def _ticks_per_second(resolution):
+    """Integer clock ticks per second when the resolution divides a second (1 ns -> 1e9), else None."""
+    inv = 1.0 / resolution
+    return round(inv) if abs(inv - round(inv)) < 1e-9 * inv else None
+
+
+def run_system(system, *, stop_time=None, output_interval=None, progress=False, log=None, logging_on=False):
+    """Run ``system`` and return a :class:`~fracimp_fmu.cosim.result.Result`.
+
+    Parameters
+    ----------
+    system : System
+    stop_time : float, optional
+        Overrides ``system.stop_time``.
+    output_interval : float, optional
+        Record every instance on this grid [s] (a multiple of the common step) instead of after each of
+        its own steps; keeps memory bounded on long runs.
+    progress : bool
+        Show a progress line on stderr.
+    log : file-like, optional
+        Where FMU log messages go (``sys.stderr`` for the terminal); they are always kept for errors.
+    logging_on : bool
+        Ask the FMUs to log (``loggingOn`` of ``fmi2Instantiate``).
+
+    Raises
+    ------
+    ValidationError
+        The system is invalid (before any FMU is instantiated).
+    CosimError
+        An FMU returned Discard, Error or Fatal; every instance has been freed.
+    """
+    if stop_time is not None:
+        system.stop_time = float(stop_time)
+        system.__post_init__()
+    descriptions, steps = validate_system(system)
+    tps = _ticks_per_second(system.resolution)
+
+    def seconds(ticks):  # libcosim: double(nanoseconds) / 1e9
+        return ticks / tps if tps else ticks * system.resolution
+
+    start = round(system.start_time / system.resolution)
+    stop = round(system.stop_time / system.resolution)
+    macro = math.gcd(*steps.values())
+    n_macro = (stop - start) // macro
+
+    log_sink = _Log(log)
+    callbacks = fmi2CallbackFunctions()
+    callbacks.logger = log_sink.callback
+    callbacks.allocateMemory = fmi2CallbackAllocateMemoryTYPE(calloc)
+    callbacks.freeMemory = fmi2CallbackFreeMemoryTYPE(free)
+
+    tmp = tempfile.mkdtemp(prefix="fracimp-cosim-")
+    slaves = {}
+
+    def check(slave, status, call, t):
+        if status > 1:
+            slave.fatal = slave.fatal or status == 4
+            raise CosimError(slave.name, call, t, status, log_sink.messages.get(slave.name, []))
+
+    try:
+        unzipped = {}
+        for inst in system.instances:
+            key = str(inst.fmu.resolve())
+            if key not in unzipped:
+                unzipped[key] = extract(str(inst.fmu), unzipdir=tempfile.mkdtemp(dir=tmp))
+            slaves[inst.name] = _Slave(inst, descriptions[inst.name], unzipped[key], callbacks, logging_on)
+        plan = _Plan(system, slaves, steps, macro, start)
+        t0 = seconds(start)
+        for inst in system.instances:
+            s = slaves[inst.name]
+            check(s, s.fmu.fmi2SetupExperiment(s.c, 0, 0.0, t0, 1, seconds(stop)), "fmi2SetupExperiment", t0)
+            _set_parameters(s, inst.parameters, check, t0)
+            check(s, s.fmu.fmi2EnterInitializationMode(s.c), "fmi2EnterInitializationMode", t0)
+            s.initialized = True
+        plan.initial_exchange(check, t0)
+        for inst in system.instances:
+            s = slaves[inst.name]
+            check(s, s.fmu.fmi2ExitInitializationMode(s.c), "fmi2ExitInitializationMode", t0)
+        plan.record_initial(check, t0)
+        record_every = None
+        if output_interval is not None:
+            ticks = clock_ticks(output_interval, system.resolution)
+            if ticks is None or ticks % macro:
+                raise ValueError(f"output_interval = {output_interval!r} s must be a multiple of the "
+                                 f"common step {seconds(macro)!r} s")
+            record_every = ticks // macro
+        plan.run(n_macro, seconds, check, progress, record_every)
+        return plan.result(seconds)
+    finally:
+        for s in slaves.values():
+            # After Fatal an instance must not be called again (DESIGN.md §7): leave it alone.
+            if s.fatal:
+                continue
+            try:
+                if s.initialized:
+                    s.fmu.fmi2Terminate(s.c)
+                s.fmu.fmi2FreeInstance(s.c)
+            except Exception:  # freeing must reach every instance even if one misbehaves
+                pass
+        shutil.rmtree(tmp, ignore_errors=True)
+
+
+def _set_parameters(slave, parameters, check, t0):
+    for name, value in parameters.items():
+        v = slave.vars[name]
+        vr = (c_uint * 1)(v.valueReference)
+        if v.type == "Real":
+            status = slave.fmu.fmi2SetReal(slave.c, vr, 1, (c_double * 1)(value))
+        elif v.type in ("Integer", "Enumeration"):
+            status = slave.fmu.fmi2SetInteger(slave.c, vr, 1, (c_int * 1)(value))
+        elif v.type == "Boolean":
+            status = slave.fmu.fmi2SetBoolean(slave.c, vr, 1, (c_int * 1)(int(value)))
+        else:
+            status = slave.fmu.fmi2SetString(slave.c, vr, 1, (ctypes.c_char_p * 1)(value.encode()))
+        check(slave, status, f"fmi2Set{v.type} of parameter {name!r}", t0)
+
+
+class _Plan:
+    """Pre-computed buffers and index maps so the stepping loop does no lookups."""
+
+    def __init__(self, system, slaves, steps, macro, start):
+        self.system = system
+        self.order = [slaves[n] for n in (system.order or [i.name for i in system.instances])]
+        self.slaves = slaves
+        self.every = {n: steps[n] // macro for n in slaves}
+        self.step_ticks = steps
+        self.macro = macro
+        self.start = start
+        self.gauss_seidel = system.algorithm == "gauss-seidel"
+        record = system.record
+        if record is None:
+            record = [f"{n}.{v.name}" for n, s in slaves.items() for v in s.md.modelVariables
+                      if v.causality == "output" and v.type == "Real"]
+        # Outputs read after each step: those connected plus those recorded, per instance.
+        self.outs = {n: [] for n in slaves}
+        for name in [c.source for c in system.connections] + list(record):
+            inst, _, var = name.partition(".")
+            if var not in self.outs[inst]:
+                self.outs[inst].append(var)
+        self.recorded = {n: [] for n in slaves}
+        for name in record:
+            inst, _, var = name.partition(".")
+            self.recorded[inst].append(var)
+        self.out_vr = {n: slaves[n].vr_array(v) for n, v in self.outs.items()}
+        self.out_buf = {n: (c_double * max(1, len(v)))() for n, v in self.outs.items()}
+        self.out_np = {n: np.frombuffer(self.out_buf[n], dtype=float)[: len(v)] for n, v in self.outs.items()}
+        # Inputs: from connections (source instance, position in its outputs) and from signals.
+        self.links = {n: [] for n in slaves}
+        self.in_names = {n: [] for n in slaves}
+        for c in system.connections:
+            si, _, sv = c.source.partition(".")
+            ti, _, tv = c.target.partition(".")
+            self.links[ti].append((len(self.in_names[ti]), si, self.outs[si].index(sv)))
+            self.in_names[ti].append(tv)
+        self.signals = {n: [] for n in slaves}
+        for target, signal in system.inputs.items():
+            ti, _, tv = target.partition(".")
+            self.signals[ti].append((len(self.in_names[ti]), signal))
+            self.in_names[ti].append(tv)
+        self.in_vr = {n: slaves[n].vr_array(v) for n, v in self.in_names.items()}
+        self.in_buf = {n: (c_double * max(1, len(v)))() for n, v in self.in_names.items()}
+        self.rows = {}
+
+    def _gather(self, name, t):
+        buf = self.in_buf[name]
+        for pos, src, idx in self.links[name]:
+            buf[pos] = self.out_buf[src][idx]
+        for pos, signal in self.signals[name]:
+            buf[pos] = float(signal.evaluate(t))
+
+    def _push(self, slave, check, t):
+        n = len(self.in_names[slave.name])
+        if n:
+            check(slave, slave.set_real(slave.c, self.in_vr[slave.name], n, self.in_buf[slave.name]),
+                  "fmi2SetReal", t)
+
+    def _pull(self, slave, check, t):
+        n = len(self.outs[slave.name])
+        if n:
+            check(slave, slave.get_real(slave.c, self.out_vr[slave.name], n, self.out_buf[slave.name]),
+                  "fmi2GetReal", t)
+
+    def initial_exchange(self, check, t0):
+        """In initialization mode: outputs at t0 feed the inputs at t0 (signals evaluated at t0)."""
+        for s in self.order:
+            self._pull(s, check, t0)
+        for s in self.order:
+            self._gather(s.name, t0)
+            self._push(s, check, t0)
+
+    def record_initial(self, check, t0):
+        for s in self.order:
+            self._pull(s, check, t0)
+
+    def run(self, n_macro, seconds, check, progress, record_every=None):
+        """Step ``n_macro`` clock periods. Rows are recorded after each step of an instance, or, with
+        ``record_every`` (in clock periods), for every instance at each multiple of it."""
+        names = list(self.slaves)
+        counts = {n: n_macro // self.every[n] for n in names}
+        n_rows = {n: (n_macro // record_every if record_every else counts[n]) + 1 for n in names}
+        rec = {n: np.zeros((n_rows[n], len(self.outs[n]))) for n in names}
+        for n in names:
+            rec[n][0] = self.out_np[n]
+        self.row_step = {n: (record_every * self.macro if record_every else self.step_ticks[n]) for n in names}
+        # Signals are evaluated once, vectorised, on each instance's own step grid.
+        sig_values = {}
+        for n in names:
+            times = seconds(self.start + np.arange(counts[n]) * self.step_ticks[n])
+            sig_values[n] = [(pos, signal.evaluate(times)) for pos, signal in self.signals[n]]
+        period = math.lcm(*self.every.values())
+        due_of = [[s for s in self.order if p % self.every[s.name] == 0] for p in range(period)] \
+            if period <= 10000 else None
+        step_index = dict.fromkeys(names, 0)
+        bar = _Progress(n_macro) if progress else None
+        for m in range(n_macro):
+            due = due_of[m % period] if due_of else [s for s in self.order if m % self.every[s.name] == 0]
+            tick = self.start + m * self.macro
+            t = seconds(tick)
+            # As libcosim: h = time(t + step) - time(t), so that t + h is exactly the next point.
+            hs = {s.name: seconds(tick + self.step_ticks[s.name]) - t for s in due}
+            if self.gauss_seidel:
+                for s in due:
+                    self._gather_fast(s.name, step_index[s.name], sig_values)
+                    self._push(s, check, t)
+                    check(s, s.do_step(s.c, t, hs[s.name], 1), "fmi2DoStep", t)
+                    self._pull(s, check, t)
+            else:
+                for s in due:
+                    self._gather_fast(s.name, step_index[s.name], sig_values)
+                for s in due:
+                    self._push(s, check, t)
+                for s in due:
+                    check(s, s.do_step(s.c, t, hs[s.name], 1), "fmi2DoStep", t)
+                for s in due:
+                    self._pull(s, check, t)
+            for s in due:
+                step_index[s.name] += 1
+            if record_every is None:
+                for s in due:
+                    rec[s.name][step_index[s.name]] = self.out_np[s.name]
+            elif (m + 1) % record_every == 0:
+                r = (m + 1) // record_every
+                for n in names:
+                    rec[n][r] = self.out_np[n]
+            if bar is not None:
+                bar.update(m + 1)
+        if bar is not None:
+            bar.close()
+        self.rows = rec
+
+    def _gather_fast(self, name, r, sig_values):
+        buf = self.in_buf[name]
+        for pos, src, idx in self.links[name]:
+            buf[pos] = self.out_buf[src][idx]
+        for pos, values in sig_values[name]:
+            buf[pos] = values[r]
+
+    def result(self, seconds):
+        out = {}
+        for n, rows in self.rows.items():
+            times = seconds(self.start + np.arange(rows.shape[0]) * self.row_step[n])
+            dtype = [("time", float)] + [(v, float) for v in self.recorded[n]]
+            arr = np.zeros(rows.shape[0], dtype=dtype)
+            arr["time"] = times
+            for v in self.recorded[n]:
+                arr[v] = rows[:, self.outs[n].index(v)]
+            out[n] = arr
+        return Result(out)
+
+
+class _Progress:
+    """One updating line on stderr: percentage and wall time."""
+
+    def __init__(self, total):
+        self.total, self.t0, self.shown = total, _time.monotonic(), -1.0
+
+    def update(self, done):
+        now = _time.monotonic()
+        if now - self.shown >= 0.25 or done == self.total:
+            self.shown = now
+            sys.stderr.write(f"\rco-simulation {100 * done // self.total:3d}%  {now - self.t0:6.1f} s")
+            sys.stderr.flush()
+
+    def close(self):
+        sys.stderr.write("\n")

@@ -1,0 +1,196 @@
+"""Checks of a system before its first step (DESIGN.md §6); every problem names the instance and variable.
+
+Unknown names, causality and type mismatches, inputs driven twice, steps that do not fit the clock, and
+algebraic loops through direct-feedthrough ports (read from each modelDescription's dependencies; an
+output without declared dependencies depends on every input, as the FMI standard says).
+"""
+
+from fractions import Fraction
+
+from fmpy import read_model_description
+
+from .system import split_name
+
+__all__ = ["ValidationError", "validate_system", "clock_ticks", "read_descriptions"]
+
+
+class ValidationError(ValueError):
+    """A system that cannot run; ``problems`` lists every finding."""
+
+    def __init__(self, problems):
+        self.problems = list(problems)
+        super().__init__("invalid system:\n  " + "\n  ".join(self.problems))
+
+
+def clock_ticks(seconds, resolution):
+    """``seconds`` as an integer number of ``resolution`` ticks, or ``None`` if it is not one."""
+    ratio = Fraction(seconds).limit_denominator(10**12) / Fraction(resolution).limit_denominator(10**12)
+    n = round(ratio)
+    return int(n) if n > 0 and abs(ratio - n) <= Fraction(1, 10**6) * max(1, abs(n)) else None
+
+
+def read_descriptions(system):
+    """``{instance: ModelDescription}``; unreadable FMUs become problems, not exceptions."""
+    descriptions, problems = {}, []
+    for inst in system.instances:
+        if not inst.fmu.is_file():
+            problems.append(f"instance {inst.name!r}: FMU file {str(inst.fmu)!r} does not exist")
+            continue
+        try:
+            md = read_model_description(str(inst.fmu), validate=False)
+        except Exception as e:  # a broken archive or XML is the user's problem to see, not a crash
+            problems.append(f"instance {inst.name!r}: cannot read {str(inst.fmu)!r}: {e}")
+            continue
+        if not md.fmiVersion.startswith("2.") or md.coSimulation is None:
+            problems.append(f"instance {inst.name!r}: {inst.fmu.name} is not an FMI 2.0 co-simulation FMU "
+                            f"(fmiVersion {md.fmiVersion})")
+            continue
+        descriptions[inst.name] = md
+    return descriptions, problems
+
+
+def _variables(md):
+    return {v.name: v for v in md.modelVariables}
+
+
+def _feedthrough(md):
+    """``{output name: set of input names it depends on directly}``."""
+    inputs = {v.name for v in md.modelVariables if v.causality == "input"}
+    declared = {u.variable.name: u.dependencies for u in md.outputs}
+    result = {}
+    for v in md.modelVariables:
+        if v.causality != "output":
+            continue
+        deps = declared.get(v.name)
+        result[v.name] = set(inputs) if deps is None else {d.name for d in deps if d.name in inputs}
+    return result
+
+
+def _lookup(name, descriptions, problems, what):
+    inst, var = split_name(name)
+    if inst not in descriptions:
+        return None
+    v = _variables(descriptions[inst]).get(var)
+    if v is None:
+        problems.append(f"{what} {name!r}: instance {inst!r} has no variable {var!r}")
+    return v
+
+
+def _value_fits(var, value):
+    if var.type == "Real":
+        return isinstance(value, (int, float)) and not isinstance(value, bool)
+    if var.type in ("Integer", "Enumeration"):
+        return isinstance(value, int) and not isinstance(value, bool)
+    if var.type == "Boolean":
+        return isinstance(value, bool)
+    return isinstance(value, str)
+
+
+def validate_system(system, descriptions=None):
+    """Raise :class:`ValidationError` listing every problem; return ``(descriptions, steps)`` otherwise.
+
+    ``steps`` maps each instance to its step in clock ticks of ``system.resolution``.
+    """
+    problems = []
+    if descriptions is None:
+        descriptions, problems = read_descriptions(system)
+    known = {i.name for i in system.instances}
+    steps = {}
+    for inst in system.instances:
+        n = clock_ticks(inst.step, system.resolution)
+        if n is None:
+            problems.append(f"instance {inst.name!r}: step {inst.step!r} s is not an integer multiple of "
+                            f"the clock resolution {system.resolution!r} s")
+        steps[inst.name] = n
+        md = descriptions.get(inst.name)
+        if md is None:
+            continue
+        variables = _variables(md)
+        for pname, value in inst.parameters.items():
+            v = variables.get(pname)
+            if v is None:
+                problems.append(f"parameter {inst.name}.{pname}: {md.modelName} has no variable {pname!r}")
+            elif v.causality not in ("parameter", "input") or v.variability == "constant":
+                problems.append(f"parameter {inst.name}.{pname}: causality {v.causality!r}, variability "
+                                f"{v.variability!r} cannot be set (needs a parameter or input)")
+            elif not _value_fits(v, value):
+                problems.append(f"parameter {inst.name}.{pname}: value {value!r} does not fit type {v.type}")
+    for what in ("start_time", "stop_time"):
+        t = getattr(system, what)
+        if t != 0 and clock_ticks(abs(t), system.resolution) is None:
+            problems.append(f"{what} {t!r} s is not an integer multiple of the resolution {system.resolution!r} s")
+
+    driven = {}
+    for c in system.connections:
+        for name in (c.source, c.target):
+            if split_name(name)[0] not in known:
+                problems.append(f"connection {c}: unknown instance {split_name(name)[0]!r}")
+        src = _lookup(c.source, descriptions, problems, f"connection {c}: source")
+        dst = _lookup(c.target, descriptions, problems, f"connection {c}: target")
+        if src is not None and src.causality != "output":
+            problems.append(f"connection {c}: source {c.source!r} has causality {src.causality!r}, needs 'output'")
+        if dst is not None and dst.causality != "input":
+            problems.append(f"connection {c}: target {c.target!r} has causality {dst.causality!r}, needs 'input'")
+        if src is not None and dst is not None and src.type != dst.type:
+            problems.append(f"connection {c}: type mismatch {src.type} -> {dst.type}")
+        driven.setdefault(c.target, []).append(f"connection from {c.source}")
+    for target, signal in system.inputs.items():
+        inst = split_name(target)[0]
+        if inst not in known:
+            problems.append(f"input signal {target!r}: unknown instance {inst!r}")
+        v = _lookup(target, descriptions, problems, "input signal")
+        if v is not None and v.causality != "input":
+            problems.append(f"input signal {target!r}: causality {v.causality!r}, needs 'input'")
+        elif v is not None and v.type != "Real":
+            problems.append(f"input signal {target!r}: signals drive Real inputs, {target} is {v.type}")
+        driven.setdefault(target, []).append(f"signal {signal.kind}")
+    for target, sources in driven.items():
+        if len(sources) > 1:
+            problems.append(f"input {target!r} is driven more than once: {', '.join(sources)}")
+    for name in system.record or ():
+        if split_name(name)[0] not in known:
+            problems.append(f"record {name!r}: unknown instance {split_name(name)[0]!r}")
+        else:
+            _lookup(name, descriptions, problems, "record")
+    if system.order is not None and sorted(system.order) != sorted(known):
+        problems.append(f"order {system.order!r} must list every instance exactly once: {sorted(known)}")
+    if not problems:
+        loop = _algebraic_loop(system, descriptions)
+        if loop:
+            problems.append("algebraic loop through direct-feedthrough ports: " + " -> ".join(loop))
+    if problems:
+        raise ValidationError(problems)
+    return descriptions, steps
+
+
+def _algebraic_loop(system, descriptions):
+    """A cycle of ports ``[a, b, ..., a]`` through connections and direct feedthrough, or ``None``."""
+    edges = {}
+    for c in system.connections:
+        edges.setdefault(c.source, []).append(c.target)
+    for inst, md in descriptions.items():
+        for out, ins in _feedthrough(md).items():
+            for i in ins:
+                edges.setdefault(f"{inst}.{i}", []).append(f"{inst}.{out}")
+    state, stack = {}, []
+
+    def visit(node):
+        state[node] = "open"
+        stack.append(node)
+        for nxt in edges.get(node, ()):
+            if state.get(nxt) == "open":
+                return stack[stack.index(nxt):] + [nxt]
+            if nxt not in state:
+                found = visit(nxt)
+                if found:
+                    return found
+        state[node] = "done"
+        stack.pop()
+        return None
+
+    for node in sorted(edges):
+        if node not in state:
+            found = visit(node)
+            if found:
+                return found
+    return None
