@@ -189,3 +189,25 @@ def test_steps_that_do_not_fit_the_clock_and_algebraic_loops(cfmu):
     ok = System(stop_time=0.01).add("a", cfmu, 1e-3).add("b", cfmu, 1e-3)
     ok.connect("a.y_direct", "b.u").connect("b.y", "a.u")
     assert run_system(ok)["a.y"][1].size == 11
+
+
+@pytest.mark.parametrize("algorithm", ["jacobi", "gauss-seidel"])
+def test_native_kernel_and_python_loop_agree_bitwise(cfmu, algorithm):
+    from fracimp_fmu.cosim import native
+
+    if native.load() is None:
+        pytest.skip("no C compiler: only the Python loop exists here")
+    system = chain(cfmu, algorithm)
+    system.inputs["a.u"] = Signal("chirp", {"f0": 1.0, "f1": 50.0, "duration": 0.2})
+    fast, slow = run_system(system), run_system(system, use_native=False)
+    for name in fast.names:
+        assert np.array_equal(fast[name][1], slow[name][1]), name
+    grid_fast = run_system(system, output_interval=0.01)
+    grid_slow = run_system(system, output_interval=0.01, use_native=False)
+    for name in fast.names:
+        assert np.array_equal(grid_fast[name][1], grid_slow[name][1]), name
+    system.instance("b").parameters["fail_at"] = 0.1
+    for use_native in (True, False):
+        with pytest.raises(CosimError) as err:
+            run_system(system, use_native=use_native)
+        assert (err.value.instance, err.value.call, err.value.time) == ("b", "fmi2DoStep", 0.1)

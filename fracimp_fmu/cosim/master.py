@@ -24,6 +24,7 @@ from fmpy.fmi1 import calloc, free
 from fmpy.fmi2 import (FMU2Slave, fmi2CallbackAllocateMemoryTYPE, fmi2CallbackFreeMemoryTYPE,
                        fmi2CallbackFunctions, fmi2CallbackLoggerTYPE)
 
+from . import native
 from .result import Result
 from .validate import clock_ticks, validate_system
 
@@ -94,7 +95,8 @@ def _ticks_per_second(resolution):
     return round(inv) if abs(inv - round(inv)) < 1e-9 * inv else None
 
 
-def run_system(system, *, stop_time=None, output_interval=None, progress=False, log=None, logging_on=False):
+def run_system(system, *, stop_time=None, output_interval=None, progress=False, log=None, logging_on=False,
+               use_native=True):
     """Run ``system`` and return a :class:`~fracimp_fmu.cosim.result.Result`.
 
     Parameters
@@ -111,6 +113,9 @@ def run_system(system, *, stop_time=None, output_interval=None, progress=False, 
         Where FMU log messages go (``sys.stderr`` for the terminal); they are always kept for errors.
     logging_on : bool
         Ask the FMUs to log (``loggingOn`` of ``fmi2Instantiate``).
+    use_native : bool
+        Step in the compiled kernel (:mod:`~fracimp_fmu.cosim.native`) when it is available; the
+        Python loop gives bit-identical results, only slower.
 
     Raises
     ------
@@ -174,7 +179,23 @@ def run_system(system, *, stop_time=None, output_interval=None, progress=False, 
                 raise ValueError(f"output_interval = {output_interval!r} s must be a multiple of the "
                                  f"common step {seconds(macro)!r} s")
             record_every = ticks // macro
-        plan.run(n_macro, seconds, check, progress, record_every)
+        plan.prepare(n_macro, seconds, record_every)
+        kernel = native.load() if use_native else None
+        bar = _Progress(n_macro) if progress else None
+        chunk = max(1, min(n_macro, 20000))
+        for m0 in range(0, n_macro, chunk):
+            m1 = min(n_macro, m0 + chunk)
+            if kernel is None:
+                plan.run_python(m0, m1, seconds, check)
+            else:
+                failure = kernel.run(plan, m0, m1, tps, system.resolution)
+                if failure:
+                    name, call, t, status = failure
+                    check(slaves[name], status, call, t)
+            if bar is not None:
+                bar.update(m1)
+        if bar is not None:
+            bar.close()
         return plan.result(seconds)
     finally:
         for s in slaves.values():
@@ -282,27 +303,39 @@ class _Plan:
         for s in self.order:
             self._pull(s, check, t0)
 
-    def run(self, n_macro, seconds, check, progress, record_every=None):
-        """Step ``n_macro`` clock periods. Rows are recorded after each step of an instance, or, with
-        ``record_every`` (in clock periods), for every instance at each multiple of it."""
+    def prepare(self, n_macro, seconds, record_every=None):
+        """Allocate the records and evaluate the signals for ``n_macro`` clock periods.
+
+        Rows are recorded after each step of an instance, or, with ``record_every`` (in clock periods),
+        for every instance at each multiple of it.
+        """
         names = list(self.slaves)
+        self.n_macro = n_macro
+        self.record_every = record_every
         counts = {n: n_macro // self.every[n] for n in names}
         n_rows = {n: (n_macro // record_every if record_every else counts[n]) + 1 for n in names}
-        rec = {n: np.zeros((n_rows[n], len(self.outs[n]))) for n in names}
+        self.rows = {n: np.zeros((n_rows[n], len(self.outs[n]))) for n in names}
         for n in names:
-            rec[n][0] = self.out_np[n]
+            self.rows[n][0] = self.out_np[n]
         self.row_step = {n: (record_every * self.macro if record_every else self.step_ticks[n]) for n in names}
-        # Signals are evaluated once, vectorised, on each instance's own step grid.
-        sig_values = {}
+        # Signals are evaluated once, vectorised, on each instance's own step grid: row = own step.
+        self.sig_pos, self.sig_values = {}, {}
         for n in names:
-            times = seconds(self.start + np.arange(counts[n]) * self.step_ticks[n])
-            sig_values[n] = [(pos, signal.evaluate(times)) for pos, signal in self.signals[n]]
+            times = seconds(self.start + np.arange(counts[n] + 1) * self.step_ticks[n])
+            self.sig_pos[n] = [pos for pos, _ in self.signals[n]]
+            self.sig_values[n] = np.ascontiguousarray(
+                np.column_stack([sig.evaluate(times) for _, sig in self.signals[n]]) if self.signals[n]
+                else np.zeros((counts[n] + 1, 0)))
+        self.step_index = dict.fromkeys(names, 0)
+
+    def run_python(self, m0, m1, seconds, check):
+        """Clock periods ``m0 .. m1-1`` in Python (the native kernel does the same, faster)."""
+        names = list(self.slaves)
         period = math.lcm(*self.every.values())
         due_of = [[s for s in self.order if p % self.every[s.name] == 0] for p in range(period)] \
             if period <= 10000 else None
-        step_index = dict.fromkeys(names, 0)
-        bar = _Progress(n_macro) if progress else None
-        for m in range(n_macro):
+        step_index, rec, record_every = self.step_index, self.rows, self.record_every
+        for m in range(m0, m1):
             due = due_of[m % period] if due_of else [s for s in self.order if m % self.every[s.name] == 0]
             tick = self.start + m * self.macro
             t = seconds(tick)
@@ -310,13 +343,13 @@ class _Plan:
             hs = {s.name: seconds(tick + self.step_ticks[s.name]) - t for s in due}
             if self.gauss_seidel:
                 for s in due:
-                    self._gather_fast(s.name, step_index[s.name], sig_values)
+                    self._gather_step(s.name, step_index[s.name])
                     self._push(s, check, t)
                     check(s, s.do_step(s.c, t, hs[s.name], 1), "fmi2DoStep", t)
                     self._pull(s, check, t)
             else:
                 for s in due:
-                    self._gather_fast(s.name, step_index[s.name], sig_values)
+                    self._gather_step(s.name, step_index[s.name])
                 for s in due:
                     self._push(s, check, t)
                 for s in due:
@@ -332,18 +365,14 @@ class _Plan:
                 r = (m + 1) // record_every
                 for n in names:
                     rec[n][r] = self.out_np[n]
-            if bar is not None:
-                bar.update(m + 1)
-        if bar is not None:
-            bar.close()
-        self.rows = rec
 
-    def _gather_fast(self, name, r, sig_values):
+    def _gather_step(self, name, r):
         buf = self.in_buf[name]
         for pos, src, idx in self.links[name]:
             buf[pos] = self.out_buf[src][idx]
-        for pos, values in sig_values[name]:
-            buf[pos] = values[r]
+        row = self.sig_values[name][r]
+        for j, pos in enumerate(self.sig_pos[name]):
+            buf[pos] = row[j]
 
     def result(self, seconds):
         out = {}
