@@ -11,7 +11,6 @@ recurses at the fast rate. The physical operator is ``scale * f`` (``scale = (T/
 from dataclasses import dataclass, field
 
 import numpy as np
-from scipy import signal
 
 from ..checks import integer_at_least, positive
 
@@ -128,8 +127,10 @@ class MultirateFilter:
         Returns ``m * len(u_slow)`` samples: output ``k`` is produced at ``t = k T/m`` from the slow
         samples ``u[0 .. floor(k/m)]``.
         """
+        from scipy.signal import lfilter  # here, not at import: the FMUs bundle this module with numpy only
+
         u = np.repeat(np.asarray(u_slow, dtype=float), self.rate_ratio)
-        return self.scale * signal.lfilter(self.fast_numerator(), self.den, u)
+        return self.scale * lfilter(self.fast_numerator(), self.den, u)
 
     def to_dict(self):
         return {
