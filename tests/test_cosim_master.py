@@ -73,13 +73,30 @@ def test_gauss_seidel_reads_the_freshest_outputs_in_order(cfmu):
 
 
 def test_libcosim_gives_bitwise_the_same_values(cfmu):
-    system = chain(cfmu)
-    system.inputs["a.u"] = Signal("constant", {"value": 1.0})
-    ours = run_system(system)
-    theirs = run_libcosim(system, ["a.y", "b.y"])
-    for name in ("a.y", "b.y"):
-        assert np.array_equal(ours[name][0], theirs[name][0])
-        assert np.array_equal(ours[name][1], theirs[name][1])
+    # slow (5 ms) -> fast (1 ms) -> slow (5 ms): outputs travel both ways between rates.
+    system = System(stop_time=0.1).add("src", cfmu, 5e-3, tau=0.01).add("a", cfmu, 1e-3, tau=0.05)
+    system.add("b", cfmu, 5e-3, k=2.0).connect("src.y", "a.u").connect("a.y", "b.u").drive("src.u", 1.0)
+    names = ["src.y", "a.y", "b.y"]
+    theirs = run_libcosim(system, names)
+    for use_native in (True, False):
+        ours = run_system(system, use_native=use_native)
+        for name in names:
+            assert np.array_equal(ours[name][0], theirs[name][0])
+            assert np.array_equal(ours[name][1], theirs[name][1])
+
+
+def test_a_slow_source_publishes_at_the_end_of_its_step(cfmu):
+    """src steps [0, 5 ms) from t = 0; the fast target sees its output only from t = 5 ms on."""
+    system = System(stop_time=0.02).add("src", cfmu, 5e-3, tau=0.01).add("a", cfmu, 1e-3, tau=0.05)
+    system.connect("src.y", "a.u").drive("src.u", 1.0)
+    result = run_system(system)
+    y_src = result["src.y"][1]
+    ya, expect = 0.0, [0.0]
+    for i in range(20):
+        ya = lag_step(ya, y_src[i // 5], 1e-3, 0.05)
+        expect.append(ya)
+    np.testing.assert_allclose(result["a.y"][1], expect, rtol=1e-14, atol=1e-15)
+    assert np.all(result["a.y"][1][:6] == 0.0) and result["a.y"][1][6] > 0
 
 
 def test_a_failing_fmu_stops_the_run_with_its_message_instance_and_time(cfmu):

@@ -2,8 +2,9 @@
 
 This is the reference the co-simulation must reproduce (DESIGN.md §6): on the base grid of the plant
 step, every block due reads the latest outputs of the others (those after their last completed step),
-then all due blocks step (Jacobi, zero-order hold). The controller therefore sees ``x(t)`` at its
-communication point ``t`` and the plant feels the controller's output one controller step later.
+then all due blocks step (Jacobi, zero-order hold). A step is completed at its end time, so the
+controller sees ``x(t)`` at its communication point ``t`` and the plant feels the output of that step
+from ``t + h_ctrl`` on (the computation delay of one controller step, as libcosim transfers it).
 """
 
 from dataclasses import dataclass
@@ -62,16 +63,18 @@ def simulate_loop(controller, plant, F_h, stop_time, *, h_plant=1e-4, h_ctrl=Non
     x = np.zeros(n)
     v = np.zeros(n)
     f_h = np.zeros(n)
-    y = np.zeros(len(names))
+    published = pending = controller.state["y"].copy()
     i_fm = names.index("F_m")
     has_vref = "v_ref" in controller.inputs
     for i in range(n):
+        if i % every == 0:
+            published = pending  # the controller's previous step ends at t_i
         # Jacobi: read every source as it stands at t, then step the blocks that are due.
         x[i], v[i] = plant.x, plant.v
-        out[i] = y
+        out[i] = published
         f_h[i] = F_h(t[i])
         if i % every == 0:
             u = (x[i], v_ref(t[i]) if v_ref else 0.0) if has_vref else (x[i],)
-            y = controller.step(t[i], h_ctrl, u)
+            pending = controller.step(t[i], h_ctrl, u)
         plant.step(h_plant, out[i, i_fm], f_h[i])
     return LoopResult(t, x, v, out[:, i_fm], f_h, {k: out[:, j] for j, k in enumerate(names)})

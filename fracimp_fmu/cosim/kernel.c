@@ -28,7 +28,8 @@ typedef struct {
     const double *sig_values; /* row per own step, n_sig columns */
     int n_out;
     const unsigned *out_vr;
-    double *out_buf;
+    double *new_buf;      /* outputs after the last step */
+    double *out_buf;      /* what targets read: new_buf published at the step's end time */
     double *rec;          /* recorded rows, n_out columns */
     long long step_index; /* steps taken so far */
 } Slave;
@@ -84,9 +85,11 @@ static int step(Plan *p, int k, long long tick, double t) {
 
 static int pull(Plan *p, int k, double t) {
     Slave *s = &p->slaves[k];
-    if (s->n_out) CALL(s->get_real(s->component, s->out_vr, (size_t)s->n_out, s->out_buf), CALL_GET_REAL);
+    if (s->n_out) CALL(s->get_real(s->component, s->out_vr, (size_t)s->n_out, s->new_buf), CALL_GET_REAL);
     return 0;
 }
+
+static void publish(Slave *s) { memcpy(s->out_buf, s->new_buf, sizeof(double) * s->n_out); }
 
 /* Run clock periods m0 .. m1-1. Returns 0, or 1 with the failure in p->failed_*. */
 int fracimp_run(Plan *p, long long m0, long long m1) {
@@ -102,6 +105,7 @@ int fracimp_run(Plan *p, long long m0, long long m1) {
             for (int i = 0; i < nd; i++) {
                 gather(p, &p->slaves[due[i]]);
                 if (push(p, due[i], t) || step(p, due[i], tick, t) || pull(p, due[i], t)) return 1;
+                publish(&p->slaves[due[i]]);
             }
         } else {
             for (int i = 0; i < nd; i++) gather(p, &p->slaves[due[i]]);
@@ -109,11 +113,13 @@ int fracimp_run(Plan *p, long long m0, long long m1) {
             for (int i = 0; i < nd; i++) if (step(p, due[i], tick, t)) return 1;
             for (int i = 0; i < nd; i++) if (pull(p, due[i], t)) return 1;
         }
+        for (int i = 0; i < nd; i++) p->slaves[due[i]].step_index++;
+        for (int k = 0; k < p->n; k++)  /* steps ending now are completed: publish their outputs */
+            if ((m + 1) % p->slaves[k].every == 0) publish(&p->slaves[k]);
         for (int i = 0; i < nd; i++) {
             Slave *s = &p->slaves[due[i]];
-            s->step_index++;
             if (p->record_every == 0)
-                memcpy(s->rec + s->step_index * s->n_out, s->out_buf, sizeof(double) * s->n_out);
+                memcpy(s->rec + s->step_index * s->n_out, s->new_buf, sizeof(double) * s->n_out);
         }
         if (p->record_every && (m + 1) % p->record_every == 0) {
             long long r = (m + 1) / p->record_every;

@@ -5,6 +5,7 @@ are allowed) and every recorded variable is observed at each step of its instanc
 """
 
 import tempfile
+import time
 
 import numpy as np
 
@@ -14,8 +15,10 @@ from .system import split_name
 __all__ = ["run_libcosim"]
 
 
-def run_libcosim(system, variables, stop_time=None):
+def run_libcosim(system, variables, stop_time=None, timing=None):
     """Simulate ``system`` in libcosim; ``{'inst.var': (times [s], values)}`` for each of ``variables``.
+
+    A dict passed as ``timing`` receives ``stepping_s``, the wall time of ``simulate_until``.
 
     Times are libcosim's integer nanoseconds divided by 1e9. Requires the optional package libcosimpy.
     """
@@ -38,12 +41,16 @@ def run_libcosim(system, variables, stop_time=None):
             refs = {v.name.decode(): v.reference for v in execution.slave_variables(index)}
             slaves[name] = (index, refs[var])
             observer.start_time_series(index, refs[var], CosimVariableType.REAL)
+        t0 = time.perf_counter()
         if not execution.simulate_until(round(stop * 1e9)):
             raise RuntimeError(f"libcosim failed before t = {stop!r} s")
+        stepping_s = time.perf_counter() - t0
         base = min(i.step for i in system.instances)
         n_steps = int(round(stop / base)) + 2
         result = {name: _samples(observer, index, ref, n_steps) for name, (index, ref) in slaves.items()}
         del execution
+    if timing is not None:
+        timing["stepping_s"] = stepping_s
     return result
 
 

@@ -2,8 +2,10 @@
 
 Jacobi transfer with zero-order hold by default: at a clock time, every instance due to step reads the
 latest outputs of its sources (those after the sources' last completed steps), then all due instances
-step; the result does not depend on the order instances are listed. ``gauss-seidel`` steps the due
-instances one after another in ``system.order``, each reading the freshest outputs.
+step; the result does not depend on the order instances are listed. A step is completed at its end time:
+a controller stepping every 0.5 ms publishes its outputs 0.5 ms after the point it read its inputs, even
+to a plant stepping every 0.1 ms (as libcosim does). ``gauss-seidel`` steps the due instances one after
+another in ``system.order``, each reading the freshest outputs at once.
 
 Time is ``ticks / ticks_per_second`` with integer ticks (1 ns by default) and a step is the difference of
 its two end times, the arithmetic libcosim uses, so the two masters hand FMUs bit-identical times. An instance takes a step only if it ends at or before
@@ -107,8 +109,9 @@ def run_system(system, *, stop_time=None, output_interval=None, progress=False, 
     output_interval : float, optional
         Record every instance on this grid [s] (a multiple of the common step) instead of after each of
         its own steps; keeps memory bounded on long runs.
-    progress : bool
-        Show a progress line on stderr.
+    progress : bool or callable
+        ``True`` shows a progress line on stderr; a callable is called as ``progress(done, total)`` with
+        clock periods done so far (between chunks of the stepping loop).
     log : file-like, optional
         Where FMU log messages go (``sys.stderr`` for the terminal); they are always kept for errors.
     logging_on : bool
@@ -127,6 +130,7 @@ def run_system(system, *, stop_time=None, output_interval=None, progress=False, 
     if stop_time is not None:
         system.stop_time = float(stop_time)
         system.__post_init__()
+    t_setup = _time.perf_counter()
     descriptions, steps = validate_system(system)
     tps = _ticks_per_second(system.resolution)
 
@@ -180,8 +184,9 @@ def run_system(system, *, stop_time=None, output_interval=None, progress=False, 
                                  f"common step {seconds(macro)!r} s")
             record_every = ticks // macro
         plan.prepare(n_macro, seconds, record_every)
+        t_step = _time.perf_counter()
         kernel = native.load() if use_native else None
-        bar = _Progress(n_macro) if progress else None
+        bar = progress if callable(progress) else _Progress() if progress else None
         chunk = max(1, min(n_macro, 20000))
         for m0 in range(0, n_macro, chunk):
             m1 = min(n_macro, m0 + chunk)
@@ -193,10 +198,11 @@ def run_system(system, *, stop_time=None, output_interval=None, progress=False, 
                     name, call, t, status = failure
                     check(slaves[name], status, call, t)
             if bar is not None:
-                bar.update(m1)
-        if bar is not None:
-            bar.close()
-        return plan.result(seconds)
+                bar(m1, n_macro)
+        result = plan.result(seconds)
+        result.timing = {"setup_s": t_step - t_setup, "stepping_s": _time.perf_counter() - t_step,
+                         "native": kernel is not None}
+        return result
     finally:
         for s in slaves.values():
             # After Fatal an instance must not be called again (DESIGN.md §7): leave it alone.
@@ -253,7 +259,11 @@ class _Plan:
             inst, _, var = name.partition(".")
             self.recorded[inst].append(var)
         self.out_vr = {n: slaves[n].vr_array(v) for n, v in self.outs.items()}
+        # new_buf: outputs after the instance's last step; out_buf: what its targets read (published at
+        # the step's end time). Records are taken from new_buf per step and from out_buf on a grid.
+        self.new_buf = {n: (c_double * max(1, len(v)))() for n, v in self.outs.items()}
         self.out_buf = {n: (c_double * max(1, len(v)))() for n, v in self.outs.items()}
+        self.new_np = {n: np.frombuffer(self.new_buf[n], dtype=float)[: len(v)] for n, v in self.outs.items()}
         self.out_np = {n: np.frombuffer(self.out_buf[n], dtype=float)[: len(v)] for n, v in self.outs.items()}
         # Inputs: from connections (source instance, position in its outputs) and from signals.
         self.links = {n: [] for n in slaves}
@@ -288,13 +298,17 @@ class _Plan:
     def _pull(self, slave, check, t):
         n = len(self.outs[slave.name])
         if n:
-            check(slave, slave.get_real(slave.c, self.out_vr[slave.name], n, self.out_buf[slave.name]),
+            check(slave, slave.get_real(slave.c, self.out_vr[slave.name], n, self.new_buf[slave.name]),
                   "fmi2GetReal", t)
+
+    def _publish(self, name):
+        self.out_np[name][:] = self.new_np[name]
 
     def initial_exchange(self, check, t0):
         """In initialization mode: outputs at t0 feed the inputs at t0 (signals evaluated at t0)."""
         for s in self.order:
             self._pull(s, check, t0)
+            self._publish(s.name)
         for s in self.order:
             self._gather(s.name, t0)
             self._push(s, check, t0)
@@ -302,6 +316,7 @@ class _Plan:
     def record_initial(self, check, t0):
         for s in self.order:
             self._pull(s, check, t0)
+            self._publish(s.name)
 
     def prepare(self, n_macro, seconds, record_every=None):
         """Allocate the records and evaluate the signals for ``n_macro`` clock periods.
@@ -316,7 +331,7 @@ class _Plan:
         n_rows = {n: (n_macro // record_every if record_every else counts[n]) + 1 for n in names}
         self.rows = {n: np.zeros((n_rows[n], len(self.outs[n]))) for n in names}
         for n in names:
-            self.rows[n][0] = self.out_np[n]
+            self.rows[n][0] = self.new_np[n]
         self.row_step = {n: (record_every * self.macro if record_every else self.step_ticks[n]) for n in names}
         # Signals are evaluated once, vectorised, on each instance's own step grid: row = own step.
         self.sig_pos, self.sig_values = {}, {}
@@ -334,6 +349,9 @@ class _Plan:
         period = math.lcm(*self.every.values())
         due_of = [[s for s in self.order if p % self.every[s.name] == 0] for p in range(period)] \
             if period <= 10000 else None
+        # Instances whose step ends at the end of period p (their outputs are published then).
+        ends_of = [[n for n in names if (p + 1) % self.every[n] == 0] for p in range(period)] \
+            if period <= 10000 else None
         step_index, rec, record_every = self.step_index, self.rows, self.record_every
         for m in range(m0, m1):
             due = due_of[m % period] if due_of else [s for s in self.order if m % self.every[s.name] == 0]
@@ -347,6 +365,7 @@ class _Plan:
                     self._push(s, check, t)
                     check(s, s.do_step(s.c, t, hs[s.name], 1), "fmi2DoStep", t)
                     self._pull(s, check, t)
+                    self._publish(s.name)
             else:
                 for s in due:
                     self._gather_step(s.name, step_index[s.name])
@@ -358,9 +377,11 @@ class _Plan:
                     self._pull(s, check, t)
             for s in due:
                 step_index[s.name] += 1
+            for n in ends_of[m % period] if ends_of else [n for n in names if (m + 1) % self.every[n] == 0]:
+                self._publish(n)
             if record_every is None:
                 for s in due:
-                    rec[s.name][step_index[s.name]] = self.out_np[s.name]
+                    rec[s.name][step_index[s.name]] = self.new_np[s.name]
             elif (m + 1) % record_every == 0:
                 r = (m + 1) // record_every
                 for n in names:
@@ -390,15 +411,13 @@ class _Plan:
 class _Progress:
     """One updating line on stderr: percentage and wall time."""
 
-    def __init__(self, total):
-        self.total, self.t0, self.shown = total, _time.monotonic(), -1.0
+    def __init__(self):
+        self.t0, self.shown = _time.monotonic(), -1.0
 
-    def update(self, done):
+    def __call__(self, done, total):
         now = _time.monotonic()
-        if now - self.shown >= 0.25 or done == self.total:
+        if now - self.shown >= 0.25 or done == total:
             self.shown = now
-            sys.stderr.write(f"\rco-simulation {100 * done // self.total:3d}%  {now - self.t0:6.1f} s")
+            end = "\n" if done == total else ""
+            sys.stderr.write(f"\rco-simulation {100 * done // total:3d}%  {now - self.t0:6.1f} s{end}")
             sys.stderr.flush()
-
-    def close(self):
-        sys.stderr.write("\n")

@@ -33,7 +33,8 @@ class _Slave(Structure):
                 ("n_links", c_int), ("link_pos", POINTER(c_int)), ("link_src", POINTER(c_int)),
                 ("link_idx", POINTER(c_int)),
                 ("n_sig", c_int), ("sig_pos", POINTER(c_int)), ("sig_values", POINTER(c_double)),
-                ("n_out", c_int), ("out_vr", POINTER(c_uint)), ("out_buf", POINTER(c_double)),
+                ("n_out", c_int), ("out_vr", POINTER(c_uint)), ("new_buf", POINTER(c_double)),
+                ("out_buf", POINTER(c_double)),
                 ("rec", POINTER(c_double)), ("step_index", c_longlong)]
 
 
@@ -129,6 +130,7 @@ class _Kernel:
             c.sig_values = _ptr(plan.sig_values[n], c_double)
             c.n_out = len(plan.outs[n])
             c.out_vr = ctypes.cast(plan.out_vr[n], POINTER(c_uint))
+            c.new_buf = ctypes.cast(plan.new_buf[n], POINTER(c_double))
             c.out_buf = ctypes.cast(plan.out_buf[n], POINTER(c_double))
             c.rec = _ptr(plan.rows[n], c_double)
             c.step_index = 0

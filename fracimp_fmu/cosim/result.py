@@ -17,10 +17,13 @@ class Result:
     instances : dict
         ``{instance: structured array}`` with ``time`` and the instance's recorded variables, one row at
         the start time and one after each of the instance's steps.
+    timing : dict
+        Wall times of the run: ``setup_s`` (validation, loading, initialisation), ``stepping_s``.
     """
 
-    def __init__(self, instances):
+    def __init__(self, instances, timing=None):
         self.instances = instances
+        self.timing = timing or {}
 
     def __getitem__(self, name):
         """``result['plant.x']`` -> ``(time, values)`` at the instance's own rate."""
