@@ -1,0 +1,169 @@
+"""Benchmark of the master (issue: the fmpy-based multirate master), all measured in one run.
+
+"wall" is the stepping loop of each master (setup, FMU loading and initialisation excluded, reported
+separately as ``total_s``). The same FMUs and schedule in every master: MotorPlant every 0.1 ms, FractionalImpedance every 0.5 ms,
+Jacobi transfer, a constant 1 N human force, 10 s simulated (100,000 plant steps):
+
+- our master (native kernel) and our master's Python loop;
+- a minimal C master (bench/cmaster.c, compiled with gcc, dlopening the same FMU binaries): the floor
+  of what the FMUs themselves cost;
+- libcosimpy (OSP libcosim) on the same system exported to OSP XML;
+- memory growth of our master over 1e6 plant steps (RSS sampled between chunks).
+
+Each measurement runs in its own process (pythonfmu 0.7.0 can abort at exit; a child's JSON line is its
+result). Writes ``bench/results/cosim.json``; ``--quick`` runs a short version for a smoke test.
+"""
+
+import argparse
+import json
+import os
+import subprocess
+import sys
+import sysconfig
+import tempfile
+import time
+from pathlib import Path
+
+import fmpy
+
+HERE = Path(__file__).parent
+TAG = "BENCH-RESULT "
+
+
+def system_for(fmus, stop):
+    from fracimp_fmu.cosim import System
+
+    s = System(stop_time=stop)
+    s.add("plant", fmus / "MotorPlant.fmu", 1e-4).add("ctrl", fmus / "FractionalImpedance.fmu", 5e-4)
+    s.connect("plant.x", "ctrl.x").connect("ctrl.F_m", "plant.F_m")
+    s.drive("plant.F_h", 1.0)
+    s.record = ["plant.x"]
+    return s
+
+
+def rss_mb():
+    with open("/proc/self/statm") as f:
+        return int(f.read().split()[1]) * os.sysconf("SC_PAGE_SIZE") / 2**20
+
+
+def child(kind, fmus, stop):
+    from fracimp_fmu.cosim import run_system
+
+    system = system_for(fmus, stop)
+    if kind in ("ours", "ours-python"):
+        t0 = time.perf_counter()
+        result = run_system(system, use_native=kind == "ours")
+        return {"total_s": time.perf_counter() - t0, "wall_s": result.timing["stepping_s"],
+                "x_final": float(result["plant.x"][1][-1])}
+    if kind == "libcosim":
+        from fracimp_fmu.cosim.libcosim import run_libcosim
+
+        t0, timing = time.perf_counter(), {}
+        result = run_libcosim(system, ["plant.x"], timing=timing)
+        return {"total_s": time.perf_counter() - t0, "wall_s": timing["stepping_s"],
+                "x_final": float(result["plant.x"][1][-1])}
+    if kind == "memory":
+        samples = []
+        run_system(system, output_interval=0.1, progress=lambda done, total: samples.append((done, rss_mb())))
+        return {"rss_mb": samples}
+    raise ValueError(kind)
+
+
+def run_child(kind, fmus, stop):
+    out = subprocess.run([sys.executable, __file__, "--child", kind, "--fmus", str(fmus), "--stop", str(stop)],
+                         capture_output=True, text=True)
+    for line in out.stdout.splitlines():
+        if line.startswith(TAG):
+            return json.loads(line[len(TAG):])
+    raise RuntimeError(f"{kind} gave no result (exit {out.returncode}): {out.stderr[-2000:]}")
+
+
+def c_master(fmus, stop, work):
+    """Compile cmaster.c and run it on the unzipped FMUs with the Python runtime preloaded."""
+    from fmpy import extract, read_model_description
+
+    exe = work / "cmaster"
+    subprocess.run(["gcc", "-O2", f"-I{Path(fmpy.__file__).parent / 'c-code'}", str(HERE / "cmaster.c"),
+                    "-o", str(exe), "-ldl", "-lm"], check=True)
+    args = []
+    vrs = {}
+    for name in ("MotorPlant", "FractionalImpedance"):
+        fmu = fmus / f"{name}.fmu"
+        md = read_model_description(str(fmu))
+        d = extract(str(fmu), unzipdir=str(work / name))
+        args += [d, md.coSimulation.modelIdentifier, md.guid]
+        vrs[name] = {v.name: v.valueReference for v in md.modelVariables}
+    args += [vrs["MotorPlant"]["x"], vrs["MotorPlant"]["F_m"], vrs["MotorPlant"]["F_h"],
+             vrs["FractionalImpedance"]["x"], vrs["FractionalImpedance"]["F_m"],
+             100_000, 5, round(stop * 1e9)]
+    # A C host has no Python: preload libpython and point it at this interpreter's libraries.
+    libpython = Path(sysconfig.get_config_var("LIBDIR")) / sysconfig.get_config_var("LDLIBRARY")
+    env = dict(os.environ, LD_PRELOAD=str(libpython), PYTHONHOME=sys.base_prefix,
+               PYTHONPATH=os.pathsep.join(p for p in sys.path if p.endswith("site-packages")))
+    t0 = time.perf_counter()
+    out = subprocess.run([str(exe)] + [str(a) for a in args], capture_output=True, text=True, env=env)
+    total = time.perf_counter() - t0
+    for line in out.stdout.splitlines():
+        if line.startswith("{"):
+            result = json.loads(line)
+            result["total_s"] = total
+            return result
+    raise RuntimeError(f"C master failed (exit {out.returncode}): {out.stderr[-2000:]}")
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--out", type=Path, default=HERE / "results" / "cosim.json")
+    ap.add_argument("--quick", action="store_true", help="1 s instead of 10 s, 1e5 instead of 1e6 steps")
+    ap.add_argument("--fmus", type=Path, help="directory with built FMUs (default: build them now)")
+    ap.add_argument("--child", help=argparse.SUPPRESS)
+    ap.add_argument("--stop", type=float, help=argparse.SUPPRESS)
+    args = ap.parse_args(argv)
+    if args.child:
+        print(TAG + json.dumps(child(args.child, args.fmus, args.stop)), flush=True)
+        return 0
+    stop = 1.0 if args.quick else 10.0
+    mem_stop = 10.0 if args.quick else 100.0
+    with tempfile.TemporaryDirectory(prefix="fracimp-bench-") as tmp:
+        work = Path(tmp)
+        fmus = args.fmus
+        if fmus is None:
+            from fracimp_fmu.fmi.build import build_fmus
+
+            fmus = work / "fmus"
+            build_fmus(fmus)
+        results = {"stop_time_s": stop, "plant_steps": round(stop / 1e-4)}
+        for kind in ("ours", "ours-python", "libcosim"):
+            print(f"running {kind} ...", file=sys.stderr, flush=True)
+            results[kind] = run_child(kind, fmus, stop)
+        print("running C master ...", file=sys.stderr, flush=True)
+        results["c_master"] = c_master(fmus, stop, work)
+        print(f"memory over {round(mem_stop / 1e-4):.0e} plant steps ...", file=sys.stderr, flush=True)
+        results["memory"] = run_child("memory", fmus, mem_stop)
+    c = results["c_master"]["wall_s"]
+    rss = results["memory"]["rss_mb"]
+    results["ratios"] = {
+        "ours_over_c_master": results["ours"]["wall_s"] / c,
+        "ours_python_over_c_master": results["ours-python"]["wall_s"] / c,
+        "libcosim_over_ours": results["libcosim"]["wall_s"] / results["ours"]["wall_s"],
+    }
+    results["memory_growth_mb"] = rss[-1][1] - rss[len(rss) // 10][1]
+    results["same_x_final"] = {k: results[k]["x_final"] for k in ("ours", "ours-python", "libcosim", "c_master")}
+    per_step = {k: 1e6 * results[k]["wall_s"] / results["plant_steps"] for k in ("ours", "ours-python",
+                                                                                "libcosim", "c_master")}
+    results["us_per_plant_step"] = per_step
+    args.out.parent.mkdir(parents=True, exist_ok=True)
+    args.out.write_text(json.dumps(results, indent=2))
+    print(f"{'master':<14}{'wall [s]':>10}{'us/step':>10}")
+    for k, v in per_step.items():
+        print(f"{k:<14}{results[k]['wall_s']:>10.3f}{v:>10.2f}")
+    r = results["ratios"]
+    print(f"ours / C master = {r['ours_over_c_master']:.2f} (target <= 2.0); "
+          f"libcosim / ours = {r['libcosim_over_ours']:.1f} (target >= 5); "
+          f"memory growth {results['memory_growth_mb']:.2f} MB over the last 90 % of the long run")
+    print(f"wrote {args.out}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
