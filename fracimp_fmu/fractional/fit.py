@@ -1,0 +1,405 @@
+"""Fit of the paper's multirate filter (Eq. 6) to a fractional target by GSPO (§II-B, Eq. 7/8, DESIGN §3).
+
+Parametrisation (``n`` filter order, ``m`` rate ratio). The filter is ``f = c_0 N(z^-1) / A(z^(-1/m))``:
+
+* ``A``, monic of degree ``m n``, is built from reflection coefficients ``k_i in [-1, 1]`` by the
+  Schur–Cohn step-up recursion, then ``d_i = a_i rho^i`` with ``rho = 1 - pole_margin``: every candidate's
+  poles lie inside the circle of radius ``rho``, by construction, never by penalty;
+* ``N = 1 + b_1 z^-1 + ... + b_n z^-n`` is normalised (``|b_i| <= C(n, i) 2^i``: zeros up to radius 2);
+  the gain ``c_0`` is never searched: a gain shifts every ``e_g`` by one constant, so the best ``|c_0|``
+  makes the mean gain error zero, and its sign is the one with the smaller phase error.
+
+The search point ``theta = [b_1 .. b_n, k_1 .. k_mn]``; :class:`FitProblem` gives its ``J``, vectorised
+over a whole swarm. The global optimisers search only the poles: for given reflection coefficients the best
+numerator is nearly a linear least-squares problem (``log(1 + e) ~ e``), so it is solved by weighted least
+squares plus two Gauss–Newton steps, vectorised over the swarm (variable projection). That turns the
+numerator dimensions, where most of the fit's spurious local minima lie, into a closed-form solve. The
+swarm searches ``u = arctanh(k)`` in ``[-U_SEARCH, U_SEARCH]``: a log-like coordinate that resolves poles
+close to the margin. A final local polish frees everything (``b`` and unbounded ``u``) and keeps the better.
+"""
+
+import time
+from dataclasses import dataclass
+from math import comb
+
+import numpy as np
+from scipy import optimize
+
+from .gspo import ProgressLine, gspo_minimize
+from .metrics import K_DEFAULT, FitErrors, check_band, evaluate, frequency_grid
+from .multirate import MultirateFilter, check_rate, hold_response
+from .targets import Target
+
+__all__ = ["FitProblem", "FitResult", "fit_multirate", "polish", "poly_from_reflection",
+           "reflection_from_poly", "POLE_MARGIN_DEFAULT", "U_SEARCH"]
+
+POLE_MARGIN_DEFAULT = 1e-3
+U_SEARCH = 5.0  # swarm box for arctanh(k): |k| <= 0.99991; the polish may go beyond
+_W_GAIN, _W_PHASE = 20.0 / np.log(10.0), 180.0 / np.pi  # d(e_g)/d(ln|.|) [dB], d(e_p)/d(angle) [deg]
+_GAUSS_NEWTON_STEPS = 2
+# GSPO settings of the fit, measured in bench/fit.py (swarm = 20 per search dimension)
+GSPO_DEFAULTS = {"max_iter": 400, "restarts": 3, "patience": 25, "tol": 1e-7, "topology": "ring",
+                 "gs_every": 3, "gs_evals": 10}
+
+
+def poly_from_reflection(k):
+    """Monic polynomial ``[1, a_1, ..., a_N]`` from reflection coefficients (step-up recursion).
+
+    ``a^(i)_j = a^(i-1)_j + k_i a^(i-1)_(i-j)``, ``a^(i)_i = k_i``. All roots of ``x^N + a_1 x^(N-1) + ...``
+    lie strictly inside the unit circle iff every ``|k_i| < 1`` (Schur–Cohn); ``|k_i| <= 1`` keeps them in
+    the closed disc. Works on the last axis: ``k`` of shape ``(P, N)`` gives ``(P, N + 1)``.
+    """
+    k = np.asarray(k, dtype=float)
+    a = np.zeros(k.shape[:-1] + (k.shape[-1] + 1,))
+    a[..., 0] = 1.0
+    for i in range(1, k.shape[-1] + 1):
+        a[..., 1 : i + 1] = a[..., 1 : i + 1] + k[..., i - 1 : i] * a[..., i - 1 :: -1][..., :i]
+    return a
+
+
+def reflection_from_poly(a):
+    """Reflection coefficients of a monic polynomial ``[1, a_1, ..., a_N]`` (step-down recursion).
+
+    Raises ValueError when the polynomial has a root on or outside the unit circle.
+    """
+    a = np.asarray(a, dtype=float)
+    if a.ndim != 1 or a.size < 1 or a[0] != 1.0:
+        raise ValueError(f"a = {a.tolist()} must be a monic coefficient list [1, a_1, ...]")
+    k = np.zeros(a.size - 1)
+    for i in range(a.size - 1, 0, -1):
+        k[i - 1] = a[i]
+        if not abs(a[i]) < 1.0:
+            raise ValueError(f"a = {a.tolist()} has a root on or outside the unit circle")
+        a = (a[:i] - a[i] * a[i::-1][:i]) / (1.0 - a[i] ** 2)
+    return k
+
+
+def _check_order(order):
+    try:
+        ok = int(order) == order and order >= 1 and not isinstance(order, bool)
+    except (TypeError, ValueError):
+        ok = False
+    if not ok:
+        raise ValueError(f"order = {order!r} must be an integer >= 1 (the filter order n)")
+    return int(order)
+
+
+class FitProblem:
+    """The fit as a minimisation, shared by GSPO and the reference optimisers.
+
+    Parameters are those of :func:`fit_multirate`. Calling the problem on ``theta`` of shape ``(P, D)``
+    returns ``J`` of every row (``D = n + m n``); :meth:`search` is the pole-only objective of the global
+    optimisers on ``u`` of shape ``(P, m n)`` inside :attr:`search_bounds`.
+    """
+
+    def __init__(self, target, band, *, order=1, rate_ratio=2, T=1e-3, hold_aware=False, K=K_DEFAULT,
+                 pole_margin=POLE_MARGIN_DEFAULT):
+        if not isinstance(target, Target):
+            raise ValueError(f"target = {target!r} must be a Target (integrator, differentiator, lowpass)")
+        n = _check_order(order)
+        T, m = check_rate(T, rate_ratio)
+        if m < 2:
+            raise ValueError(f"rate_ratio = {rate_ratio!r} must be an integer >= 2 for a multirate fit")
+        self.band = check_band(band, T, m)
+        if not (np.isfinite(pole_margin) and 0.0 < pole_margin < 1.0):
+            raise ValueError(f"pole_margin = {pole_margin!r} must lie in (0, 1)")
+        self.f_hz = frequency_grid(self.band, K)
+        self.target, self.n, self.m, self.T, self.K = target, n, m, T, int(K)
+        self.hold_aware, self.pole_margin = bool(hold_aware), float(pole_margin)
+        self.scale = target.scale(T)
+        x = np.exp(-1j * 2 * np.pi * self.f_hz * T / m)  # one fast delay on the grid
+        self._x_pow = x[:, None] ** np.arange(m * n + 1)  # denominator basis x^i, (K, m n + 1)
+        self._xm_pow = self._x_pow[:, :: m]  # numerator basis z^-i = x^(m i), (K, n + 1)
+        # Products of basis pairs for the normal equations of the numerator (see _solve_numerator).
+        i, j = np.divmod(np.arange((n + 1) ** 2), n + 1)
+        self._pair_conj = (self._xm_pow[:, i] * np.conj(self._xm_pow[:, j])).real  # (K, (n+1)^2)
+        self._pair_prod = self._xm_pow[:, i] * self._xm_pow[:, j]
+        # 1/F as the raw ratio N/A must meet it: without scale (and hold, if the objective models it).
+        seen = self.scale * (hold_response(x, m) if self.hold_aware else 1.0)
+        self._inv_raw = seen / target.response(2 * np.pi * self.f_hz)
+        self._rho_pow = (1.0 - self.pole_margin) ** np.arange(m * n + 1)
+        b_max = [comb(n, i) * 2.0**i for i in range(1, n + 1)]
+        self.bounds = np.array([(-b, b) for b in b_max] + [(-1.0, 1.0)] * (m * n))
+        self.search_bounds = np.array([(-U_SEARCH, U_SEARCH)] * (m * n))
+
+    @property
+    def objective_name(self):
+        return "hold-aware" if self.hold_aware else "fast-rate"
+
+    @property
+    def dim(self):
+        return self.bounds.shape[0]
+
+    # -- the objective -------------------------------------------------------------------------------
+    def _denominator(self, k):
+        return poly_from_reflection(k) * self._rho_pow
+
+    def _inv_target(self, k):
+        """``1 / (A F)`` on the grid for reflection coefficients ``k`` (rows = candidates)."""
+        return self._inv_raw / (self._denominator(k) @ self._x_pow.T)
+
+    def _errors_of(self, num, inv):
+        """Gain errors [dB] and phase errors [deg] of ``+f`` and ``-f`` for numerators ``num``."""
+        ratio = (num @ self._xm_pow.T) * inv
+        with np.errstate(divide="ignore", invalid="ignore"):
+            e_g = _W_GAIN * np.log(np.abs(ratio))
+        e_p = np.degrees(np.angle(ratio))
+        return e_g, e_p, e_p - np.copysign(180.0, e_p)  # the last: phase error of -f
+
+    def _J_of(self, num, inv):
+        e_g, e_p, e_p_neg = self._errors_of(num, inv)
+        with np.errstate(invalid="ignore"):
+            J = np.var(e_g, axis=1) + np.minimum(np.mean(e_p**2, axis=1), np.mean(e_p_neg**2, axis=1))
+        return np.where(np.isfinite(J), J, np.inf)
+
+    def _num(self, b):
+        return np.concatenate([np.ones((b.shape[0], 1)), b], axis=1)
+
+    def __call__(self, theta):
+        """``J`` of every row of ``theta``, with the numerator gain and sign in closed form."""
+        theta = np.atleast_2d(np.asarray(theta, dtype=float))
+        return self._J_of(self._num(theta[:, : self.n]), self._inv_target(theta[:, self.n :]))
+
+    def project(self, k):
+        """Near-best normalised numerators ``b`` for reflection coefficients ``k``, and their ``J``.
+
+        Weighted least squares on the linearised errors ``e = N/(A F) - 1`` (real rows weighted to dB,
+        imaginary rows to degrees, as ``J`` weighs them), then Gauss–Newton steps on the exact log errors;
+        per candidate the iterate with the lowest ``J`` is kept.
+        """
+        k = np.atleast_2d(np.asarray(k, dtype=float))
+        inv = self._inv_target(k)
+        c = self._solve_numerator(inv, np.full(inv.shape, _W_GAIN), np.zeros(inv.shape))
+        iterates = [c]
+        for _ in range(_GAUSS_NEWTON_STEPS):
+            with np.errstate(divide="ignore", invalid="ignore"):
+                w = 1.0 / (c @ self._xm_pow.T)  # d ln N / d c_i = z^-i / N
+                ratio = inv / w
+                dc = self._solve_numerator(w, _W_GAIN * np.log(np.abs(ratio)), _W_PHASE * np.angle(ratio))
+            c = np.where(np.isfinite(dc), c - dc, c)
+            iterates.append(c)
+        c = np.concatenate(iterates)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            b = c[:, 1:] / c[:, :1]
+        b = np.clip(np.where(np.isfinite(b), b, 0.0), self.bounds[: self.n, 0], self.bounds[: self.n, 1])
+        J = self._J_of(self._num(b), np.tile(inv, (len(iterates), 1))).reshape(len(iterates), -1)
+        pick = np.argmin(J, axis=0)
+        rows = pick * k.shape[0] + np.arange(k.shape[0])
+        return b[rows], J[pick, np.arange(k.shape[0])]
+
+    def _solve_numerator(self, w, y_gain, y_phase):
+        """Batch least squares ``W_g Re(B c) = y_gain``, ``W_p Im(B c) = y_phase`` with ``B_ki = z_k^-i w_k``.
+
+        The normal matrix ``sum_k W_g^2 Re(B_ki) Re(B_kj) + W_p^2 Im(B_ki) Im(B_kj)`` is
+        ``alpha |w|^2 Re(z^-i conj(z^-j)) + beta Re(w^2 z^-(i+j))`` summed over k (``alpha, beta`` =
+        ``(W_g^2 +- W_p^2)/2``): two matrix products for the whole swarm instead of a loop.
+        """
+        q = self.n + 1
+        alpha, beta = (_W_GAIN**2 + _W_PHASE**2) / 2.0, (_W_GAIN**2 - _W_PHASE**2) / 2.0
+        gram = alpha * ((w.real**2 + w.imag**2) @ self._pair_conj) + beta * ((w * w) @ self._pair_prod).real
+        rhs = ((w * (_W_GAIN * y_gain)) @ self._xm_pow).real + ((w * (_W_PHASE * y_phase)) @ self._xm_pow).imag
+        gram = gram.reshape(-1, q, q)
+        with np.errstate(all="ignore"):
+            try:
+                return np.linalg.solve(gram, rhs[:, :, None])[:, :, 0]
+            except np.linalg.LinAlgError:  # a singular candidate: fall back to pseudo-inverses
+                return (np.linalg.pinv(gram) @ rhs[:, :, None])[:, :, 0]
+
+    def theta_from_search(self, u):
+        """Full points ``theta`` for pole-only search points ``u`` (numerator by :meth:`project`)."""
+        k = np.tanh(np.atleast_2d(np.asarray(u, dtype=float)))
+        return np.concatenate([self.project(k)[0], k], axis=1)
+
+    def search(self, u):
+        """Pole-only objective of the global optimisers: ``J`` with the projected numerator."""
+        return self.project(np.tanh(np.atleast_2d(np.asarray(u, dtype=float))))[1]
+
+    # -- results -------------------------------------------------------------------------------------
+    def filter(self, theta, label=""):
+        """The :class:`MultirateFilter` of one point, with its closed-form gain and sign."""
+        theta = np.asarray(theta, dtype=float)
+        num = self._num(theta[None, : self.n])
+        e_g, e_p, e_p_neg = self._errors_of(num, self._inv_target(theta[None, self.n :]))
+        sign = 1.0 if np.mean(e_p**2) <= np.mean(e_p_neg**2) else -1.0
+        gain = sign * 10.0 ** (-np.mean(e_g) / 20.0)
+        den = self._denominator(theta[None, self.n :])[0]
+        return MultirateFilter(gain * num[0], den, rate_ratio=self.m, T=self.T, scale=self.scale, label=label)
+
+    def errors(self, filt, hold_aware=None):
+        """:class:`FitErrors` of any filter on this band (this problem's objective unless told)."""
+        hold = self.hold_aware if hold_aware is None else hold_aware
+        return evaluate(lambda f: filt.response(f, hold_aware=hold), self.target, self.band, self.K)
+
+    # -- the unconstrained space of the local polish -------------------------------------------------
+    def to_free(self, theta):
+        phi = np.array(theta, dtype=float)
+        phi[self.n :] = np.arctanh(np.clip(phi[self.n :], -1.0 + 1e-15, 1.0 - 1e-15))
+        return phi
+
+    def from_free(self, phi):
+        theta = np.array(phi, dtype=float)
+        theta[..., self.n :] = np.tanh(theta[..., self.n :])
+        return theta
+
+
+def polish(problem, theta, *, h=1e-7):
+    """Local refinement of one point: L-BFGS-B in the free space; return ``(theta, J, nfev)``.
+
+    The gradient is a central difference evaluated as one vectorised batch of ``2 D + 1`` points. The
+    starting point is returned when nothing improves on it.
+    """
+    theta = np.asarray(theta, dtype=float)
+    eye = h * np.eye(theta.size)
+    nfev = 0
+
+    def value_and_grad(phi):
+        nonlocal nfev
+        f = problem(problem.from_free(np.vstack([phi, phi + eye, phi - eye])))
+        nfev += f.size
+        if not np.all(np.isfinite(f)):
+            return np.inf, np.zeros_like(phi)
+        return f[0], (f[1 : theta.size + 1] - f[theta.size + 1 :]) / (2 * h)
+
+    bounds = [tuple(b) for b in problem.bounds[: problem.n]] + [(None, None)] * (theta.size - problem.n)
+    J0 = float(problem(theta[None, :])[0])
+    res = optimize.minimize(value_and_grad, problem.to_free(theta), jac=True, method="L-BFGS-B",
+                            bounds=bounds, options={"maxiter": 2000, "ftol": 1e-13, "gtol": 1e-10})
+    cand = problem.from_free(res.x)
+    J = float(problem(cand[None, :])[0])
+    return (cand, J, nfev + 1) if J < J0 else (theta, J0, nfev + 1)
+
+
+@dataclass(frozen=True)
+class FitResult:
+    """A fitted multirate filter and how it was obtained.
+
+    Attributes
+    ----------
+    filter : MultirateFilter
+        The fitted filter, ``scale = target.scale(T)``; stable with the requested pole margin.
+    errors : FitErrors
+        Errors in the objective that was fitted (see :attr:`objective`).
+    errors_by_objective : dict
+        ``{'fast-rate': FitErrors, 'hold-aware': FitErrors}``: the same filter in both views.
+    seed, objective, band, target, nfev, seconds, method, pole_margin, K
+        Seed, ``'fast-rate'`` or ``'hold-aware'``, band [Hz], :class:`Target`, objective evaluations,
+        wall time [s], optimiser name, pole margin and grid size used.
+    """
+
+    filter: MultirateFilter
+    errors: FitErrors
+    errors_by_objective: dict
+    seed: int
+    objective: str
+    band: tuple
+    target: Target
+    nfev: int
+    seconds: float
+    method: str
+    pole_margin: float
+    K: int
+
+    def to_dict(self):
+        """JSON-ready description: coefficients, errors, stability and provenance."""
+        f = self.filter
+        return {
+            "num": f.num.tolist(),  # ascending powers of z^-1
+            "den": f.den.tolist(),  # ascending powers of z^(-1/m), leading 1
+            "order": f.order,
+            "rate_ratio": f.rate_ratio,
+            "T": f.T,
+            "scale": f.scale,
+            "band_hz": list(self.band),
+            "K": self.K,
+            **self.errors.to_dict(),
+            "stable": bool(f.is_stable()),
+            "max_pole_radius": float(np.max(np.abs(f.poles()))),
+            "pole_margin": self.pole_margin,
+            "seed": self.seed,
+            "objective": self.objective,
+            "method": self.method,
+            "target": {"kind": self.target.kind, "order": self.target.order, "tau": self.target.tau,
+                       "label": self.target.label()},
+            "errors_by_objective": {k: v.to_dict() for k, v in self.errors_by_objective.items()},
+            "nfev": self.nfev,
+            "seconds": self.seconds,
+        }
+
+
+def finish_fit(problem, thetas, *, method, seed, nfev, started):
+    """Polish every candidate in ``thetas``, keep the best, build its :class:`FitResult`.
+
+    Shared by GSPO and the reference optimisers, so they differ only in how they find candidates.
+    """
+    best = None
+    for theta in np.atleast_2d(thetas):
+        theta, J, n_polish = polish(problem, theta)
+        nfev += n_polish
+        if best is None or J < best[1]:
+            best = (theta, J)
+    filt = problem.filter(best[0], label=f"{method} fit of {problem.target.label()} on "
+                                         f"{problem.band[0]:g}-{problem.band[1]:g} Hz")
+    both = {"fast-rate": problem.errors(filt, hold_aware=False),
+            "hold-aware": problem.errors(filt, hold_aware=True)}
+    return FitResult(filter=filt, errors=both[problem.objective_name], errors_by_objective=both,
+                     seed=seed, objective=problem.objective_name, band=problem.band, target=problem.target,
+                     nfev=nfev, seconds=time.perf_counter() - started, method=method,
+                     pole_margin=problem.pole_margin, K=problem.K)
+
+
+def fit_multirate(target, band, *, order=1, rate_ratio=2, T=1e-3, seed=0, hold_aware=False, K=K_DEFAULT,
+                  pole_margin=POLE_MARGIN_DEFAULT, progress=False, **gspo_options):
+    """Fit a multirate filter of order ``n`` to ``target`` on ``band`` with GSPO, then polish.
+
+    Parameters
+    ----------
+    target : Target
+        :func:`integrator`, :func:`differentiator` or :func:`lowpass` from :mod:`.targets`.
+    band : (float, float)
+        ``(f_lo, f_hi)`` [Hz], ``0 < f_lo < f_hi <= rate_ratio / (2 T)``.
+    order : int
+        Filter order ``n >= 1`` (numerator ``n + 1`` slow taps, denominator ``m n`` fast taps).
+    rate_ratio : int
+        ``m >= 2``.
+    T : float
+        Slow (input) period [s].
+    seed : int
+        Seed of GSPO; equal seeds give bit-identical results.
+    hold_aware : bool
+        Fit ``hold * f`` (the response the real multirate system has) instead of the fast-rate LTI ``f``.
+    K : int
+        Number of log-spaced grid frequencies.
+    pole_margin : float
+        Every fast-rate pole lies within radius ``1 - pole_margin``.
+    progress : bool
+        Show one updating progress line on stderr.
+    **gspo_options
+        Passed to :func:`gspo_minimize` (e.g. ``swarm``, ``max_iter``).
+
+    Returns
+    -------
+    FitResult
+
+    Examples
+    --------
+    >>> from fracimp_fmu.fractional import integrator
+    >>> res = fit_multirate(integrator(0.5), (50, 500))
+    >>> round(res.errors.J, 3), res.filter.is_stable()
+    (1.683, True)
+    """
+    started = time.perf_counter()
+    problem = FitProblem(target, band, order=order, rate_ratio=rate_ratio, T=T, hold_aware=hold_aware,
+                         K=K, pole_margin=pole_margin)
+    dim = problem.search_bounds.shape[0]
+    options = {**GSPO_DEFAULTS, "swarm": 20 * dim, **gspo_options}
+    line = None
+    if progress:
+        line = ProgressLine(f"fit {target.label()} n={problem.n} on {problem.band[0]:g}-{problem.band[1]:g} Hz")
+        options["callback"] = line
+    res = gspo_minimize(problem.search, problem.search_bounds, seed=seed, **options)
+    result = finish_fit(problem, problem.theta_from_search(res.run_x), method="gspo", seed=seed,
+                        nfev=res.nfev, started=started)
+    if line is not None:
+        line.close(f"{line.label}: J = {result.errors.J:.6g} ({res.nit} iterations, {len(res.run_fun)} "
+                   f"swarm runs, {result.nfev} evaluations, {result.seconds:.2f} s)")
+    return result
