@@ -7,3 +7,7 @@ from .ticks import tick_index, ticks_in
 
 __all__ = ["LoopResult", "MotorPlant", "MultirateCore", "Param", "Port", "TickFilter", "simulate_loop", "tick_index",
            "ticks_in", "zoh_step"]
+from .dob import DobPowerAssist  # noqa: E402  (paper §IV, Fig. 9)
+__all__ += ["DobPowerAssist"]
+from .impedance import FractionalImpedance  # noqa: E402  (paper §III, Eq. 9)
+__all__ += ["FractionalImpedance"]

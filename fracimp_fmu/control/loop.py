@@ -56,10 +56,13 @@ def simulate_loop(controller, plant, F_h, stop_time, *, h_plant=1e-4, h_ctrl=Non
     n = int(round(positive("stop_time", stop_time, "s") / h_plant))
     controller.reset()
     plant.reset()
-    t0 = controller.t0
     names = controller.outputs
     out = np.zeros((n, len(names)))
-    t = t0 + np.arange(n) * h_plant
+    # Times as the master and libcosim form them: integer nanoseconds / 1e9, steps as differences.
+    ns = round(h_plant * 1e9)
+    if ns < 1 or abs(ns - h_plant * 1e9) > 1e-6:
+        raise ValueError(f"h_plant = {h_plant!r} s must be a whole number of nanoseconds")
+    t = (round(controller.t0 * 1e9) + np.arange(n + every) * ns) / 1e9
     x = np.zeros(n)
     v = np.zeros(n)
     f_h = np.zeros(n)
@@ -75,6 +78,7 @@ def simulate_loop(controller, plant, F_h, stop_time, *, h_plant=1e-4, h_ctrl=Non
         f_h[i] = F_h(t[i])
         if i % every == 0:
             u = (x[i], v_ref(t[i]) if v_ref else 0.0) if has_vref else (x[i],)
-            pending = controller.step(t[i], h_ctrl, u)
-        plant.step(h_plant, out[i, i_fm], f_h[i])
+            pending = controller.step(t[i], t[i + every] - t[i], u)
+        plant.step(t[i + 1] - t[i], out[i, i_fm], f_h[i])
+    t = t[:n]
     return LoopResult(t, x, v, out[:, i_fm], f_h, {k: out[:, j] for j, k in enumerate(names)})
