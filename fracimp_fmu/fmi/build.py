@@ -1,0 +1,241 @@
+"""Build the FMUs: pythonfmu's builder, then the bundle, the completed modelDescription and the GUID.
+
+``build_fmus(out)`` builds ``FractionalImpedance.fmu``, ``DobPowerAssist.fmu`` and ``MotorPlant.fmu`` from
+the entry scripts in ``fmus/``. For each script:
+
+1. load its slave class (a :class:`~.slave.CoreSlave` subclass) and bundle the modules it needs under a
+   unique name (:mod:`.bundle`);
+2. let pythonfmu 0.7.0 build the FMU from the renamed entry script and the bundled package;
+3. rewrite the archive: the completed ``modelDescription.xml`` (:mod:`.model_description`) with a GUID
+   derived from the bundle hash, pythonfmu's runtime moved inside the bundle (``<bundle>/_pythonfmu``,
+   so no FMU provides or uses a process-wide ``pythonfmu`` module), and the filter coefficients the
+   default parameters use (``resources/<bundle>.coefficients.json``, also shown by the calculated
+   parameter ``filter_coefficients``).
+
+Fits happen here, at build time: the default core is built once, and the integrator fits it used are
+shipped in the bundle's copy of the fit table (:mod:`fracimp_fmu.fractional.cache`), so instantiating the
+FMU with its default parameters never fits; other parameters (a new band, order, ``r``, fractional ``q``)
+fit once per process on first use, which needs scipy.
+"""
+
+import contextlib
+import importlib.util
+import inspect
+import json
+import os
+import sys
+import tempfile
+import time
+import uuid
+import warnings
+import zipfile
+from pathlib import Path
+
+from .. import __version__
+from .bundle import PACKAGE_DIR, make_bundle, pythonfmu_runtime_files
+from .model_description import complete_model_description
+from .slave import CoreSlave, filters_json, tick_filters
+
+__all__ = ["DEFAULT_OUT", "FMU_NAMES", "SCRIPTS_DIR", "RuntimeImportWarning", "build_fmu", "build_fmus",
+           "load_slave_class"]
+
+FMU_NAMES = ("FractionalImpedance", "DobPowerAssist", "MotorPlant")
+SCRIPTS_DIR = PACKAGE_DIR.parent / "fmus"
+DEFAULT_OUT = SCRIPTS_DIR / "dist"
+_PYTHONFMU_OPTIONS = {
+    "needsExecutionTool": False,
+    "canHandleVariableCommunicationStepSize": True,
+    "canGetAndSetFMUstate": True,
+    "canSerializeFMUstate": True,
+}
+
+
+class RuntimeImportWarning(UserWarning):
+    """A bundled module imports more than numpy and pythonfmu when the FMU loads."""
+
+
+@contextlib.contextmanager
+def _isolated_imports(*prefixes):
+    """Undo what pythonfmu's import-based build leaves behind: ``sys.path`` entries, the modules whose
+    names start with ``prefixes`` (the bundle and the entry script), bytecode files."""
+    path, dont_write = list(sys.path), sys.dont_write_bytecode
+    sys.dont_write_bytecode = True
+    try:
+        yield
+    finally:
+        sys.path[:] = path
+        for name in [m for m in sys.modules if m.startswith(prefixes)]:
+            del sys.modules[name]
+        sys.dont_write_bytecode = dont_write
+
+
+def load_slave_class(script):
+    """The :class:`CoreSlave` subclass an entry script defines (imported under a private module name)."""
+    script = Path(script)
+    name = f"_fracimp_entry_{script.stem}"
+    spec = importlib.util.spec_from_file_location(name, script)
+    module = importlib.util.module_from_spec(spec)
+    sys.modules[name] = module
+    try:
+        spec.loader.exec_module(module)
+    finally:
+        del sys.modules[name]
+    found = [c for c in vars(module).values()
+             if inspect.isclass(c) and issubclass(c, CoreSlave) and c.__module__ == name]
+    if len(found) != 1:
+        raise RuntimeError(f"{script} must define exactly one CoreSlave subclass, found {len(found)}")
+    return found[0]
+
+
+def _default_core(slave):
+    """The core with its default parameters (fits happen here, at build time), or None for a plant."""
+    names = [s.name for s in slave.variables()]
+    return slave.core() if "filter_coefficients" in names else None
+
+
+def _fit_table(core):
+    """The integrator fit table to ship: the package's table plus the fits the default core used.
+
+    The fits come from the in-process memo of :mod:`fracimp_fmu.fractional.cache` (the filters this core
+    holds, by identity), in that module's table format, so an instance of the FMU never refits its
+    defaults. Returns ``{path in the package: bytes}`` (empty when nothing is to be added).
+    """
+    from ..fractional import cache
+
+    used = {id(tf.filter) for tf in tick_filters(core).values()}
+    new = [(key, f) for key, f in cache._memo.items() if id(f) in used]
+    if not new:
+        return {}
+    table = (json.loads(cache.TABLE_PATH.read_text()) if cache.TABLE_PATH.exists() else
+             {"about": "integrator fits shipped by the FMU build (fracimp_fmu.fmi.build)", "fits": []})
+    have = {cache.cache_key(**entry["key"]) for entry in table["fits"]}
+    for key, f in new:
+        if key not in have:
+            r, f_lo, f_hi, order, T, m, hold = key
+            table["fits"].append({"key": {"r": r, "band": [f_lo, f_hi], "order": order, "T": T,
+                                          "rate_ratio": m, "hold_aware": hold},
+                                  "filter": f.to_dict(), "source": "fitted at FMU build time"})
+    return {str(cache.TABLE_PATH.relative_to(PACKAGE_DIR)): (json.dumps(table, indent=1) + "\n").encode()}
+
+
+def build_fmu(script, out_dir=DEFAULT_OUT):
+    """Build one FMU from an entry script into ``out_dir``; returns the path of ``<Model>.fmu``."""
+    from pythonfmu import FmuBuilder
+
+    script = Path(script).resolve()
+    out_dir = Path(out_dir)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    slave = load_slave_class(script)
+    model = slave.__name__
+    core = _default_core(slave)
+    coefficients = None if core is None else filters_json(core)
+    extra = {} if core is None else _fit_table(core)
+    with tempfile.TemporaryDirectory(prefix=f"fracimp_build_{model}_") as tmp:
+        tmp = Path(tmp)
+        bundle = make_bundle(script, model, tmp / "src", extra_files=extra)
+        if bundle.import_time:
+            needs = "; ".join(f"{k} (imported by {', '.join(v)})" for k, v in bundle.import_time.items())
+            warnings.warn(f"{model}.fmu will not run with numpy only: it needs {needs} when it loads; "
+                          f"import these inside the functions that need them", RuntimeImportWarning,
+                          stacklevel=2)
+        with _isolated_imports(bundle.name, bundle.script_module):
+            raw = FmuBuilder.build_FMU(bundle.script, dest=tmp / "raw", project_files=[bundle.package_dir],
+                                       **_PYTHONFMU_OPTIONS)
+        guid = "{" + str(uuid.UUID(hex=bundle.digest[:32])) + "}"
+        vendor = {"package": bundle.name, "entryModule": bundle.script_module, "sha256": bundle.digest,
+                  "fracimpVersion": __version__,
+                  "importTimeNeeds": " ".join(["numpy", *bundle.import_time]),
+                  "onDemandNeeds": " ".join(bundle.on_demand)}
+        final = out_dir / f"{model}.fmu"
+        partial = final.with_suffix(".fmu.part")
+        try:
+            _rewrite_archive(raw, partial, slave, guid, vendor, bundle.name, coefficients)
+            os.replace(partial, final)
+        finally:
+            partial.unlink(missing_ok=True)
+    return final
+
+
+def _rewrite_archive(raw, dest, slave, guid, vendor, package, coefficients):
+    with zipfile.ZipFile(raw) as src, zipfile.ZipFile(dest, "w", zipfile.ZIP_DEFLATED) as dst:
+        for item in src.infolist():
+            if item.filename.startswith("resources/pythonfmu/"):
+                continue  # moved into the bundle: see below
+            data = src.read(item)
+            if item.filename == "modelDescription.xml":
+                data = complete_model_description(data, slave, guid, vendor)
+            dst.writestr(item.filename, data)
+        runtime = f"resources/{package}/_pythonfmu/"
+        dst.writestr(runtime + "__init__.py",
+                     '"""The runtime part of pythonfmu (MIT licence), bundled so that this FMU shares no '
+                     'module."""\n')
+        for f in pythonfmu_runtime_files():
+            dst.write(f, runtime + f.name)
+        licence = _pythonfmu_licence()
+        if licence:
+            dst.writestr(runtime + "LICENSE", licence)
+        if coefficients is not None:
+            dst.writestr(f"resources/{package}.coefficients.json",
+                         json.dumps({"parameters": "defaults", "filters": json.loads(coefficients)}, indent=1))
+
+
+def _pythonfmu_licence():
+    from importlib import metadata
+
+    try:
+        files = metadata.files("pythonfmu") or []
+    except metadata.PackageNotFoundError:
+        return None
+    for f in files:
+        if f.name.upper().startswith(("LICENSE", "LICENCE")):
+            return f.read_text()
+    return None
+
+
+def build_fmus(out_dir=DEFAULT_OUT, names=FMU_NAMES, scripts_dir=SCRIPTS_DIR, progress=None):
+    """Build the named FMUs from ``scripts_dir/<name>.py``; returns their paths.
+
+    ``progress`` (callable taking a line of text) reports each FMU and its build time.
+    """
+    paths = []
+    for name in names:
+        script = Path(scripts_dir) / f"{name}.py"
+        if not script.is_file():
+            raise FileNotFoundError(f"no entry script {script} (the FMU entry scripts live in fmus/)")
+        t = time.perf_counter()
+        paths.append(build_fmu(script, out_dir))
+        if progress:
+            progress(f"built {paths[-1]} in {time.perf_counter() - t:.1f} s")
+    return paths
+
+
+def add_arguments(parser):
+    """Options of ``fracimp build`` (also ``python -m fracimp_fmu.fmi.build``)."""
+    parser.add_argument("--out", default=str(DEFAULT_OUT), metavar="DIR",
+                        help=f"where to write the FMUs (default: {DEFAULT_OUT})")
+    parser.add_argument("names", nargs="*", default=list(FMU_NAMES), metavar="FMU",
+                        help=f"which FMUs (default: all of {', '.join(FMU_NAMES)})")
+
+
+def run(args):
+    """Build the FMUs ``args`` asks for, one line per FMU; raises ValueError for an unknown name."""
+    unknown = sorted(set(args.names) - set(FMU_NAMES))
+    if unknown:
+        raise ValueError(f"unknown FMU {', '.join(unknown)}: choose from {', '.join(FMU_NAMES)}")
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always", RuntimeImportWarning)
+        build_fmus(args.out, names=args.names, progress=print)
+    for w in caught:
+        print(f"warning: {w.message}", file=sys.stderr)
+    return 0
+
+
+if __name__ == "__main__":
+    import argparse
+
+    parser = argparse.ArgumentParser(prog="python -m fracimp_fmu.fmi.build", description=__doc__.splitlines()[0])
+    add_arguments(parser)
+    try:
+        sys.exit(run(parser.parse_args()))
+    except ValueError as e:
+        sys.exit(f"error: {e}")

@@ -1,0 +1,474 @@
+"""pythonfmu slave base: adapts a core of ``control/`` to FMI 2.0 co-simulation, once for every FMU.
+
+An entry script in ``fmus/`` subclasses :class:`CoreSlave` and names its core; everything else is here:
+variables generated from the core (:mod:`.variables`), native multirate stepping (``doStep(t, h)`` ->
+``core.step(t, h, inputs)``, the core owns the tick semantics of DESIGN.md §5), the FMI call-order
+state machine, the whole-state get/set/serialise (:mod:`.state`), and errors.
+
+Statuses. pythonfmu 0.7.0 (measured, and read in its ``PySlaveInstance.cpp`` / ``fmi2.cpp``) turns any
+Python exception in any hook into ``fmi2Fatal`` and then keeps using the Python objects it has released;
+it ignores the return value of every hook except ``do_step``, where a false value gives ``fmi2Discard``
+(and ``fmi2Terminated = true``). No Python hook can return ``fmi2Error``. So this class never lets an
+exception out of a hook and reports every error the only non-fatal way pythonfmu allows:
+
+* the error is logged at once (status ``fmi2Error``, category ``logStatusError``), naming the variable,
+  its value and the allowed range, and nothing is clamped or applied;
+* an error that leaves the instance unusable (bad parameter, call out of order, failed state restore)
+  is kept; every later ``fmi2DoStep`` logs it again and returns ``fmi2Discard`` without stepping, until
+  ``fmi2Reset`` (or ``fmi2SetFMUstate`` with a good state);
+* a bad step (non-finite input, time that does not continue the last step) is refused with
+  ``fmi2Discard``; the state is unchanged, so the master may correct the input and step again.
+
+Log messages reach the host only with logging on; they are made safe for printf-style loggers (``%``
+doubled, no NUL, valid UTF-8), because importers pass them as the format string.
+"""
+
+import inspect
+import json
+import math
+import sys
+
+from ..control.core import TickFilter
+from .state import StateFormatError, from_bytes, to_bytes
+from .variables import FILTERS, core_variables, is_multirate
+
+try:  # inside an FMU: the runtime part of pythonfmu bundled under this package's unique name
+    from .._pythonfmu.enums import Fmi2Causality, Fmi2Initial, Fmi2Status, Fmi2Variability
+    from .._pythonfmu.fmi2slave import Fmi2Slave
+    from .._pythonfmu.variables import Boolean, Integer, Real, String
+except ImportError:  # in the library (and while pythonfmu builds the FMU)
+    from pythonfmu.enums import Fmi2Causality, Fmi2Initial, Fmi2Status, Fmi2Variability
+    from pythonfmu.fmi2slave import Fmi2Slave
+    from pythonfmu.variables import Boolean, Integer, Real, String
+
+__all__ = ["CoreSlave", "filters_json", "printf_safe", "tick_filters"]
+
+INSTANTIATED, INITIALIZATION, STEP, TERMINATED = "instantiated", "initialization mode", "step mode", "terminated"
+_PHASES = (INSTANTIATED, INITIALIZATION, STEP, TERMINATED)
+_FMI_CLASSES = {"Real": Real, "Integer": Integer, "Boolean": Boolean, "String": String}
+_PY_TYPES = {"Real": float, "Integer": int, "Boolean": bool, "String": str}
+_BAD_VALUE = {"Real": math.nan, "Integer": 0, "Boolean": False, "String": ""}
+# A step must start where the last one ended, up to float jitter of the master's time arithmetic.
+_CONTINUITY_TOL = 1e-6
+# pythonfmu 0.7.0's fmi2Instantiate (findClass) executes the entry script again and then calls Py_DECREF
+# on the *borrowed* globals dict of the entry module: without a compensating reference the dict is freed
+# and a later fmi2Instantiate crashes the host. Each execution of the script's class statement (the
+# import, then once per fmi2Instantiate) adds one reference here (8 bytes), see __init_subclass__.
+_ENTRY_GLOBALS_REFS = []
+
+
+def printf_safe(text):
+    """``text`` made safe as a printf format string: ``%`` doubled, NUL escaped, valid UTF-8."""
+    text = str(text).replace("%", "%%").replace("\x00", "\\x00")
+    return text.encode("utf-8", "backslashreplace").decode("utf-8")
+
+
+class CoreSlave(Fmi2Slave):
+    """FMI 2.0 co-simulation slave around a core class.
+
+    Subclass attributes (the entry script sets them):
+
+    core : type
+        A :class:`~fracimp_fmu.control.MultirateCore` subclass (``step(t, h, u)``) or a plant with
+        ``step(h, *inputs)`` (:class:`~fracimp_fmu.control.MotorPlant`), with ``INPUTS``, ``OUTPUTS``,
+        ``PARAMETERS``, ``get_state``/``set_state``.
+    step_size : float, optional
+        ``DefaultExperiment`` step [s]; default the core's fast tick ``T_in / rate_ratio``.
+    stop_time : float
+        ``DefaultExperiment`` stop time [s].
+    initial_dependencies : dict
+        Output name -> names of the parameters its initial value depends on (``InitialUnknowns``);
+        outputs not listed depend on nothing (a controller's held output is 0 before its first tick).
+    """
+
+    core = None
+    step_size = None
+    stop_time = 1.0
+    initial_dependencies = {}
+
+    def __init_subclass__(cls, **kwargs):
+        super().__init_subclass__(**kwargs)
+        entry = sys.modules.get(cls.__module__)
+        if entry is not None:
+            _ENTRY_GLOBALS_REFS.append(vars(entry))
+
+    def __init__(self, **kwargs):
+        super().__init__(**kwargs)
+        cls = type(self)
+        self.description = cls.model_description_text()
+        self._specs = core_variables(cls.core)
+        self._multirate = is_multirate(cls.core)
+        self._inputs = tuple(cls.core.INPUTS)
+        self._input_names = tuple(p.name for p in self._inputs)
+        self._by_vr = {}
+        self._values = {s.name: s.start for s in self._specs if s.causality in ("input", "parameter")}
+        self._phase = INSTANTIATED
+        self._error = None  # a kept error: every doStep reports it until reset
+        self._t0 = 0.0
+        self._t_next = None  # where the next step must start
+        self._h_prev = 0.0
+        self._core = None
+        self._core_key = None
+        self._preview = (None, None, None)  # (key, core, error) of the core built for reads before init
+        for spec in self._specs:
+            var = _FMI_CLASSES[spec.type](
+                spec.name,
+                causality=Fmi2Causality[spec.causality],
+                variability=Fmi2Variability[spec.variability],
+                initial=Fmi2Initial[spec.initial] if spec.initial else None,
+                description=spec.description,
+                getter=lambda spec=spec: self._read(spec),
+                setter=lambda value, spec=spec: self._write(spec, value),
+            )
+            self.register_variable(var)
+            self._by_vr[var.value_reference] = spec
+
+    # ------------------------------------------------------------------ class-level facts (build time)
+    @classmethod
+    def model_description_text(cls):
+        """First line of the entry class's own docstring (else the core's): the FMU's description."""
+        doc = inspect.cleandoc(cls.__doc__ or cls.core.__doc__ or cls.__name__)
+        return doc.splitlines()[0]
+
+    @classmethod
+    def variables(cls):
+        """The :class:`~.variables.VarSpec` list, in value-reference order."""
+        return core_variables(cls.core)
+
+    @classmethod
+    def default_step(cls):
+        """``DefaultExperiment`` step [s]: :attr:`step_size` or the default fast tick."""
+        if cls.step_size is not None:
+            return float(cls.step_size)
+        defaults = {p.name: p.default for p in cls.core.PARAMETERS}
+        return float(defaults["T_in"]) / int(defaults["rate_ratio"])
+
+    # ------------------------------------------------------------------ errors and logging
+    def _log_error(self, message):
+        self.log(printf_safe(message), Fmi2Status.error)
+
+    def _fail(self, message):
+        """Log an error and keep it: the instance refuses to step until reset."""
+        self._log_error(message)
+        if self._error is None:
+            self._error = message
+
+    def _internal(self, where, exc):
+        self._fail(f"{where}: internal error {type(exc).__name__}: {exc} (please report)")
+
+    # ------------------------------------------------------------------ core construction and reads
+    def _param_values(self, values=None):
+        values = self._values if values is None else values
+        return {p.name: values[p.name] for p in type(self).core.PARAMETERS}
+
+    def _make_core(self, values=None, t0=None):
+        core = type(self).core
+        kwargs = self._param_values(values)
+        params = inspect.signature(core).parameters
+        if "t0" in params or any(p.kind is p.VAR_KEYWORD for p in params.values()):
+            kwargs["t0"] = self._t0 if t0 is None else t0
+        return core(**kwargs)
+
+    def _key(self, values=None, t0=None):
+        return (tuple(sorted(self._param_values(values).items())), self._t0 if t0 is None else t0)
+
+    def _current_core(self):
+        """The running core, or before initialisation a preview built from the current parameters."""
+        if self._core is not None:
+            return self._core
+        key = self._key()
+        if self._preview[0] != key:
+            try:
+                self._preview = (key, self._make_core(), None)
+            except Exception as e:
+                self._preview = (key, None, str(e))
+                self._log_error(f"outputs cannot be computed with these parameters: {e}")
+        return self._preview[1]
+
+    def _outputs(self, core):
+        if self._multirate:
+            return core.state["y"].tolist()
+        return [float(getattr(core, name)) for name in core.outputs]
+
+    def _read(self, spec):
+        if spec.causality in ("input", "parameter"):
+            return self._values[spec.name]
+        core = self._current_core()
+        if spec.name == FILTERS:
+            return "" if core is None else filters_json(core)
+        if core is None:
+            return math.nan
+        return self._outputs(core)[[p.name for p in core.OUTPUTS].index(spec.name)]
+
+    def _write(self, spec, value):
+        what = f"fmi2Set{spec.type}: {spec.causality} {spec.name}"
+        if spec.causality not in ("input", "parameter"):
+            self._fail(f"{what} cannot be set; the value {value!r} was not applied")
+            return
+        if spec.causality == "parameter" and self._phase not in (INSTANTIATED, INITIALIZATION):
+            self._fail(f"{what} is fixed: it can be set only before fmi2ExitInitializationMode "
+                       f"(the FMU is in {self._phase}); the value {value!r} was not applied")
+            return
+        if self._phase == TERMINATED:
+            self._fail(f"{what} cannot be set after fmi2Terminate; the value {value!r} was not applied")
+            return
+        self._values[spec.name] = _PY_TYPES[spec.type](value)
+
+    # ------------------------------------------------------------------ getters and setters (FMI entry)
+    def _get_many(self, vrs, fmi_type):
+        out = []
+        for vr in vrs:
+            try:
+                spec = self._by_vr.get(vr)
+                if spec is None or spec.type != fmi_type:
+                    self._log_error(f"fmi2Get{fmi_type}: value reference {vr} is not a variable of type "
+                                    f"{fmi_type} of this FMU; returned {_BAD_VALUE[fmi_type]!r}")
+                    out.append(_BAD_VALUE[fmi_type])
+                else:
+                    out.append(_PY_TYPES[fmi_type](self._read(spec)))
+            except BaseException as e:  # never let an exception become fmi2Fatal
+                self._internal(f"fmi2Get{fmi_type}", e)
+                out.append(_BAD_VALUE[fmi_type])
+        return out
+
+    def _set_many(self, vrs, values, fmi_type):
+        try:
+            for vr, value in zip(vrs, values):
+                spec = self._by_vr.get(vr)
+                if spec is None or spec.type != fmi_type:
+                    self._fail(f"fmi2Set{fmi_type}: value reference {vr} is not a variable of type {fmi_type} "
+                               f"of this FMU; the value {value!r} was not applied")
+                else:
+                    self._write(spec, value)
+        except BaseException as e:
+            self._internal(f"fmi2Set{fmi_type}", e)
+
+    def get_real(self, vrs):
+        return self._get_many(vrs, "Real")
+
+    def get_integer(self, vrs):
+        return self._get_many(vrs, "Integer")
+
+    def get_boolean(self, vrs):
+        return self._get_many(vrs, "Boolean")
+
+    def get_string(self, vrs):
+        return self._get_many(vrs, "String")
+
+    def set_real(self, vrs, values):
+        self._set_many(vrs, values, "Real")
+
+    def set_integer(self, vrs, values):
+        self._set_many(vrs, values, "Integer")
+
+    def set_boolean(self, vrs, values):
+        self._set_many(vrs, values, "Boolean")
+
+    def set_string(self, vrs, values):
+        self._set_many(vrs, values, "String")
+
+    # ------------------------------------------------------------------ FMI state machine
+    def _out_of_order(self, call, allowed):
+        self._fail(f"{call} called in {self._phase}; it is allowed only in {' or '.join(allowed)}")
+
+    def setup_experiment(self, start_time, stop_time=None, tolerance=None):
+        try:
+            if self._phase != INSTANTIATED:
+                self._out_of_order("fmi2SetupExperiment", [INSTANTIATED])
+            elif not math.isfinite(start_time):
+                self._fail(f"fmi2SetupExperiment: startTime = {start_time!r} s must be finite")
+            else:
+                self._t0 = float(start_time)
+        except BaseException as e:
+            self._internal("fmi2SetupExperiment", e)
+
+    def enter_initialization_mode(self):
+        try:
+            if self._phase != INSTANTIATED:
+                self._out_of_order("fmi2EnterInitializationMode", [INSTANTIATED])
+            else:
+                self._phase = INITIALIZATION
+        except BaseException as e:
+            self._internal("fmi2EnterInitializationMode", e)
+
+    def exit_initialization_mode(self):
+        try:
+            if self._phase != INITIALIZATION:
+                self._out_of_order("fmi2ExitInitializationMode", [INITIALIZATION])
+                return
+            self._phase = STEP
+            self._t_next = self._t0
+            try:
+                key = self._key()
+                preview = self._preview[1] if self._preview[0] == key else None  # never stepped: reuse it
+                self._core = preview if preview is not None else self._make_core()
+                self._core_key = key
+            except ValueError as e:  # the cores' checks name the parameter and its allowed range
+                self._fail(f"fmi2ExitInitializationMode: invalid parameter: {e}")
+            except Exception as e:
+                self._fail(f"fmi2ExitInitializationMode: cannot set up the model: {type(e).__name__}: {e}")
+        except BaseException as e:
+            self._internal("fmi2ExitInitializationMode", e)
+
+    def terminate(self):
+        try:
+            if self._phase != STEP:
+                self._out_of_order("fmi2Terminate", [STEP])
+            else:
+                self._phase = TERMINATED
+        except BaseException as e:
+            self._internal("fmi2Terminate", e)
+
+    def do_step(self, current_time, step_size):
+        """``fmi2DoStep``: True -> fmi2OK; False -> fmi2Discard (the step was not taken, see module doc)."""
+        try:
+            return self._do_step(current_time, step_size)
+        except BaseException as e:
+            self._internal("fmi2DoStep", e)
+            return False
+
+    def _do_step(self, t, h):
+        # The checks are ordered so that a good step costs a few comparisons; messages only on errors.
+        if self._phase != STEP or self._error is not None:
+            return self._refuse(t, h)
+        if not (h >= 0.0 and math.isfinite(t) and math.isfinite(h)):
+            return self._refuse(t, h, "the time must be finite and the step size finite and >= 0")
+        t_next = self._t_next
+        if t != t_next and abs(t - t_next) > _CONTINUITY_TOL * self._h_prev \
+                and abs(t - t_next) > 8 * math.ulp(t_next):
+            return self._refuse(t, h, f"the step must start where the last one ended, at t = {t_next!r} s "
+                                      f"(or at a restored FMU state)")
+        values = self._values
+        u = [values[name] for name in self._input_names]
+        if not all(map(math.isfinite, u)):
+            p, value = next((p, v) for p, v in zip(self._inputs, u) if not math.isfinite(v))
+            return self._refuse(t, h, f"input {p.name} = {value!r} [{p.unit}] is outside the allowed range "
+                                      f"(-inf, inf) (it must be finite)")
+        core = self._core
+        try:  # both kinds of core return their outputs after the step
+            y = core.step(t, h, u).tolist() if self._multirate else core.step(h, *u)
+        except ValueError as e:  # the core refuses before it changes anything
+            return self._refuse(t, h, str(e))
+        self._t_next = t + h
+        self._h_prev = h
+        if not all(map(math.isfinite, y)):
+            p, value = next((p, v) for p, v in zip(core.OUTPUTS, y) if not math.isfinite(v))
+            self._fail(f"{_call(t, h)}: output {p.name} became {value!r}: the model diverged "
+                       f"(unstable loop or filter)")
+            return False
+        return True
+
+    def _refuse(self, t, h, reason=None):
+        """Log why ``fmi2DoStep(t, h)`` is not taken; returns False (fmi2Discard)."""
+        call = _call(t, h)
+        if self._phase != STEP:
+            earlier = f"; earlier error: {self._error}" if self._error is not None else ""
+            self._log_error(f"{call} called in {self._phase}; it is allowed only in {STEP} (after "
+                            f"fmi2ExitInitializationMode); the step was not taken{earlier}")
+        elif reason is None:
+            self._log_error(f"{call}: refused because of an earlier error: {self._error}")
+        else:
+            self._log_error(f"{call}: {reason}; the step was not taken")
+        return False
+
+    # ------------------------------------------------------------------ FMU state (whole state, bit-exact)
+    def _get_fmu_state(self):
+        try:
+            info = {
+                "model": type(self).__name__,
+                "phase": self._phase,
+                "error": self._error,
+                "values": dict(self._values),
+                "t0": self._t0,
+                "t_next": self._t_next,
+                "h_prev": self._h_prev,
+                "core": self._core is not None,
+            }
+            return {"info": info, "arrays": self._core.get_state() if self._core is not None else {}}
+        except BaseException as e:
+            self._internal("fmi2GetFMUstate", e)
+            return {"invalid": f"fmi2GetFMUstate failed: {e}"}
+
+    def _set_fmu_state(self, state):
+        try:
+            self._restore(state)
+        except (StateFormatError, ValueError, TypeError, KeyError) as e:
+            self._fail(f"fmi2SetFMUstate: {e}; the FMU state was not changed")
+        except BaseException as e:
+            self._internal("fmi2SetFMUstate", e)
+
+    def _restore(self, state):
+        if not isinstance(state, dict) or "info" not in state:
+            raise StateFormatError(state.get("invalid", "not an FMU state") if isinstance(state, dict)
+                                   else "not an FMU state")
+        info, arrays = state["info"], state["arrays"]
+        if info.get("model") != type(self).__name__:
+            raise StateFormatError(f"the state belongs to model {info.get('model')!r}, not {type(self).__name__!r}")
+        if info["phase"] not in _PHASES:
+            raise StateFormatError(f"unknown phase {info['phase']!r}")
+        values = dict(info["values"])
+        if set(values) != set(self._values):
+            raise StateFormatError(f"state variables {sorted(values)} do not match {sorted(self._values)}")
+        for spec in self._specs:
+            if spec.name in values:
+                values[spec.name] = _PY_TYPES[spec.type](values[spec.name])
+        t0 = float(info["t0"])
+        core = None
+        if info["core"]:
+            key = self._key(values, t0)
+            core = self._core if self._core is not None and key == self._core_key else self._make_core(values, t0)
+            _check_state(core.get_state(), arrays)
+            core.set_state(arrays)
+        else:
+            key = None
+        self._phase, self._error, self._values, self._t0 = info["phase"], info["error"], values, t0
+        self._t_next = None if info["t_next"] is None else float(info["t_next"])
+        self._h_prev = float(info["h_prev"])
+        self._core, self._core_key = core, key
+
+    @staticmethod
+    def _fmu_state_to_bytes(state):
+        try:
+            return to_bytes(state["info"], state["arrays"])
+        except BaseException:
+            return b""  # deserialising it gives an invalid state; fmi2SetFMUstate then logs the error
+
+    @staticmethod
+    def _fmu_state_from_bytes(data):
+        try:
+            info, arrays = from_bytes(data)
+            return {"info": info, "arrays": arrays}
+        except BaseException as e:
+            return {"invalid": f"fmi2DeSerializeFMUstate: {e}"}
+
+
+def _call(t, h):
+    return f"fmi2DoStep(t = {t!r} s, h = {h!r} s)"
+
+
+def _check_state(reference, arrays):
+    """Refuse a core state whose keys, shapes or dtypes differ from the running core's."""
+    if set(arrays) != set(reference):
+        raise StateFormatError(f"core state keys {sorted(arrays)} do not match {sorted(reference)}")
+    for key, ref in reference.items():
+        a = arrays[key]
+        if a.shape != ref.shape or a.dtype != ref.dtype:
+            raise StateFormatError(f"core state {key!r} has shape/dtype {a.shape}/{a.dtype}, "
+                                   f"expected {ref.shape}/{ref.dtype}")
+
+
+def tick_filters(core):
+    """The :class:`TickFilter` blocks of a core (attributes, or inside list/tuple/dict attributes), by name."""
+    found = {}
+    for value in vars(core).values():
+        items = value if isinstance(value, (list, tuple)) else value.values() if isinstance(value, dict) else [value]
+        for item in items:
+            if isinstance(item, TickFilter):
+                found[item.name] = item
+    return dict(sorted(found.items()))
+
+
+def filters_json(core):
+    """JSON text of the filters a core uses (the coefficients in use), sorted by name; exact floats."""
+    return json.dumps([{"name": name, **tf.filter.to_dict(), "label": getattr(tf.filter, "label", "")}
+                       for name, tf in tick_filters(core).items()])

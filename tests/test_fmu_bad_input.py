@@ -1,0 +1,238 @@
+"""Bad input never crashes the host: every case gets a non-OK, non-fatal status and a logged message
+naming the variable and the allowed range; nothing is clamped.
+
+How statuses come out of pythonfmu 0.7.0 (read in its C++ wrapper and measured): a Python exception in
+any hook is ``fmi2Fatal`` (so the slave never lets one out); the return value of every hook except
+``do_step`` is ignored (setters, ``exit_initialization_mode``, ``set_fmu_state`` always give fmi2OK);
+``do_step`` returning False gives ``fmi2Discard``. No Python hook can give ``fmi2Error``. So an error is
+logged (status Error) where it is detected, and the next ``fmi2DoStep`` returns fmi2Discard and logs it
+again; a bad step leaves the state unchanged (the master may correct the input and step again), a bad
+parameter or call order is kept until fmi2Reset.
+
+The bad-input set (``BAD_INPUT``, one fresh instance each, all in one child process):
+
+* non-finite inputs: NaN, +inf, -inf on every input of every FMU (refused step, then recovery);
+* out-of-range parameters: negative mass (M, M_d, M_n), zero mass, NaN and inf parameters, r and r_m
+  outside [0, 2), q outside [1, 10], rate_ratio < 1, T_in <= 0, f_low >= f_high, order < 1, an unknown
+  method (whose text contains ``%s``: the message must survive a printf-style logger), f_d above the
+  input Nyquist frequency, non-positive A and tau_q, and an unstable coefficient set (a CRONE
+  approximation with a pole outside the unit circle);
+* calls out of order: doStep before initialization and in initialization mode, exitInitializationMode
+  without enterInitializationMode, enterInitializationMode twice, a fixed parameter set after
+  initialization, an output set, doStep after terminate, a gap and an overlap in time, negative and NaN
+  step sizes, unknown value references (get and set), a value of the wrong type, a garbage FMU state and
+  the state of another model.
+
+Every case that loads an FMU runs in a subprocess and is judged by its JSON result line, not its exit
+code: pythonfmu 0.7.0 can abort at process exit (``free(): corrupted unsorted chunks``) after correct
+output (DESIGN.md §7; see tests/fmu_cases/harness.py).
+"""
+
+import pytest
+
+from fmu_cases import reference as ref
+from fracimp_fmu.fmi.state import to_bytes
+
+PRODUCT = ("FractionalImpedance", "DobPowerAssist", "MotorPlant")
+NAN, INF = float("nan"), float("inf")
+
+BAD_PARAMETERS = {  # name -> [(parameters, fragments every message must contain)]
+    "MotorPlant": [
+        ({"M": -1.0}, ["M = -1.0 kg", "allowed range (0, inf)"]),
+        ({"M": 0.0}, ["M = 0.0 kg", "allowed range (0, inf)"]),
+        ({"M": NAN}, ["M = nan", "finite"]),
+        ({"B": -0.5}, ["B = -0.5", "allowed range [0, inf)"]),
+        ({"x0": INF}, ["x0 = inf", "finite"]),
+    ],
+    "FractionalImpedance": [
+        ({"M_d": -1.0}, ["M_d = -1.0 kg", "allowed range [0, inf)"]),
+        ({"r": 2.5}, ["r = 2.5", "allowed range [0, 2)"]),
+        ({"r": -0.1}, ["r = -0.1", "allowed range [0, 2)"]),
+        ({"rate_ratio": 0}, ["rate_ratio = 0", ">= 1"]),
+        ({"T_in": 0.0}, ["T_in = 0.0 s", "allowed range (0, inf)"]),
+        ({"T_in": -1e-3}, ["T_in = -0.001 s", "allowed range (0, inf)"]),
+        ({"f_low": 50.0, "f_high": 10.0}, ["f_low = 50.0", "f_high = 10.0"]),
+        ({"order": 0}, ["order = 0", ">= 1"]),
+        ({"K_d": NAN}, ["K_d = nan", "finite"]),
+        ({"f_d": 600.0}, ["f_d = 600.0", "allowed range (0, 500)"]),
+        ({"method": "100%s bad"}, ["method = '100%s bad'", "multirate, cfe, crone, gl"]),
+        ({"method": "crone", "order": 8, "f_low": 0.01, "f_high": 499.0},  # an unstable coefficient set
+         ["crone", "pole on or outside the unit circle"]),
+    ],
+    "DobPowerAssist": [
+        ({"M_n": -1.0}, ["M_n = -1.0 kg", "allowed range (0, inf)"]),
+        ({"A": 0.0}, ["A = 0.0", "allowed range (0, inf)"]),
+        ({"tau_q": 0.0}, ["tau_q = 0.0 s", "allowed range (0, inf)"]),
+        ({"q": 0.5}, ["q = 0.5", "allowed range [1, 10]"]),
+        ({"r_m": 2.0}, ["r_m = 2.0", "allowed range [0, 2)"]),
+        ({"rate_ratio": 0}, ["rate_ratio = 0", ">= 1"]),
+        ({"T_in": -1.0}, ["T_in = -1.0 s", "allowed range (0, inf)"]),
+        ({"M_m": INF}, ["M_m = inf", "finite"]),
+    ],
+}
+
+
+def _inputs(name):
+    return [p.name for p in ref.core_class(name).INPUTS]
+
+
+def _good_inputs(name):
+    return {n: 0.001 for n in _inputs(name)}
+
+
+def bad_input_set():
+    """(case name, FMU, actions, check) for every bad input; check(actions) asserts statuses and messages."""
+    cases = []
+
+    def add(name, fmu, actions, check):
+        cases.append((name, fmu, actions, check))
+
+    for fmu in PRODUCT:
+        h = 5e-4
+        for var in _inputs(fmu):
+            for bad in (NAN, INF, -INF):
+                def check(acts, var=var, bad=bad):
+                    init, set_bad, step_bad, set_good, step_good = acts
+                    assert set_bad["status"] == "OK" and step_bad["status"] == "Discard"
+                    [msg] = [m["message"] for m in step_bad["log"]]
+                    assert f"input {var} = {bad!r}" in msg and "(-inf, inf)" in msg and "not taken" in msg
+                    assert step_good["status"] == "OK" and step_good["log"] == []  # the state was not touched
+                add(f"{fmu}: input {var} = {bad!r}", fmu,
+                    [["init", {}], ["set", {var: bad}], ["step", 0.0, h], ["set", {var: 0.001}], ["step", 0.0, h]],
+                    check)
+        for params, fragments in BAD_PARAMETERS[fmu]:
+            def check(acts, fragments=fragments):
+                init, step, step2 = acts
+                assert init["status"] == "OK"  # pythonfmu ignores the hook's result: the error is logged
+                errors = [m for m in init["log"] if m["status"] == "Error"]
+                assert errors and all(m["category"] == "logStatusError" for m in errors)
+                assert "fmi2ExitInitializationMode" in errors[-1]["message"]
+                for m in (errors[-1]["message"], step["log"][-1]["message"]):
+                    for fragment in fragments:
+                        assert fragment in m, (fragment, m)
+                assert step["status"] == step2["status"] == "Discard"
+            add(f"{fmu}: parameters {params}", fmu, [["init", params], ["step", 0.0, h], ["step", 0.0, h]], check)
+
+        order_cases = [
+            ("doStep before initialization", [["step", 0.0, h]],
+             lambda a: _discard(a[0], "called in instantiated; it is allowed only in step mode")),
+            ("doStep in initialization mode", [["setup", 0.0], ["enter"], ["step", 0.0, h]],
+             lambda a: _discard(a[2], "called in initialization mode")),
+            ("exit without enter", [["setup", 0.0], ["exit"], ["step", 0.0, h]],
+             lambda a: (_logged(a[1], "fmi2ExitInitializationMode called in instantiated"),
+                        _discard(a[2], "called in instantiated"),
+                        _discard(a[2], "earlier error: fmi2ExitInitializationMode called in instantiated"))),
+            ("enter twice", [["setup", 0.0], ["enter"], ["enter"], ["exit"], ["step", 0.0, h]],
+             lambda a: (_logged(a[2], "fmi2EnterInitializationMode called in initialization mode"),
+                        _discard(a[4], "earlier error"))),
+            ("fixed parameter after initialization",
+             [["init", {}], ["set", {_a_parameter(fmu): 0.25}], ["get", _a_parameter(fmu)], ["step", 0.0, h]],
+             lambda a, p=_a_parameter(fmu), f=fmu: (_logged(a[1], f"parameter {p} is fixed"),
+                                                    _unchanged(a[2], f, p), _discard(a[3], "is fixed"))),
+            ("output set", [["init", {}], ["set", {ref.core_class(fmu).OUTPUTS[0].name: 1.0}], ["step", 0.0, h]],
+             lambda a: (_logged(a[1], "cannot be set"), _discard(a[2], "cannot be set"))),
+            ("doStep after terminate", [["init", {}], ["step", 0.0, h], ["terminate"], ["step", h, h]],
+             lambda a: _discard(a[3], "called in terminated")),
+            ("gap in time", [["init", {}], ["step", 0.0, h], ["step", 3 * h, h], ["step", h, h]],
+             lambda a: (_discard(a[2], "must start where the last one ended, at t = 0.0005 s"),
+                        _ok(a[3]))),
+            ("overlap in time", [["init", {}], ["step", 0.0, h], ["step", 0.5 * h, h], ["step", h, h]],
+             lambda a: (_discard(a[2], "must start where the last one ended"), _ok(a[3]))),
+            ("negative step size", [["init", {}], ["step", 0.0, -h], ["step", 0.0, h]],
+             lambda a: (_discard(a[1], "step size finite and >= 0"), _ok(a[2]))),
+            ("NaN step size", [["init", {}], ["step", 0.0, NAN], ["step", 0.0, h]],
+             lambda a: (_discard(a[1], "step size finite and >= 0"), _ok(a[2]))),
+            ("unknown value references", [["init", {}], ["get_vr", "Real", 999], ["set_vr", "Real", 999, 1.0],
+                                          ["step", 0.0, h]],
+             lambda a: (_logged(a[1], "value reference 999 is not a variable of type Real"), _nan(a[1]),
+                        _logged(a[2], "value reference 999"), _discard(a[3], "earlier error"))),
+            ("wrong type", [["init", {}], ["set_vr", "Integer", 0, 3], ["step", 0.0, h]],
+             lambda a: (_logged(a[1], "value reference 0 is not a variable of type Integer"),
+                        _discard(a[2], "earlier"))),
+            ("garbage state", [["init", {}], ["step", 0.0, h], ["set_state_bytes", b"%s%n garbage".hex()],
+                               ["step", h, h], ["reset"], ["init", {}], ["step", 0.0, h]],
+             lambda a: (_logged(a[2], "not a fracimp-fmu FMU state"), _discard(a[3], "FMU state was not changed"),
+                        _ok(a[6]))),
+            ("state of another model", [["init", {}], ["set_state_bytes", _foreign_state()], ["step", 0.0, h]],
+             lambda a: (_logged(a[1], "belongs to model 'SomethingElse'"), _discard(a[2], "earlier error"))),
+        ]
+        for label, actions, check in order_cases:
+            add(f"{fmu}: {label}", fmu, actions, check)
+    return cases
+
+
+def _a_parameter(fmu):
+    return {"FractionalImpedance": "B_d", "DobPowerAssist": "A", "MotorPlant": "B"}[fmu]
+
+
+def _foreign_state():
+    return to_bytes({"model": "SomethingElse", "phase": "step mode"}, {}).hex()
+
+
+def _ok(action):
+    assert action["status"] == "OK" and action["log"] == [], action
+
+
+def _nan(action):
+    assert action["value"] != action["value"], action  # NaN
+
+
+def _logged(action, fragment):
+    assert action["status"] == "OK", action  # a setter / mode change: pythonfmu returns fmi2OK
+    assert any(fragment in m["message"] and m["status"] == "Error" for m in action["log"]), (fragment, action)
+
+
+def _discard(action, fragment):
+    assert action["status"] == "Discard", action
+    assert any(fragment in m["message"] for m in action["log"]), (fragment, action)
+
+
+def _unchanged(action, fmu, param):
+    default = next(p.default for p in ref.core_class(fmu).PARAMETERS if p.name == param)
+    assert action["value"] == [default], action  # not applied, not clamped
+
+
+BAD_INPUT = bad_input_set()
+PERCENT = {"name": "percent", "fmu": "FractionalImpedance", "actions": [["init", {"method": "50% %s %d %n"}]]}
+SILENT = [{"name": f"logging off: {fmu}", "fmu": fmu, "logging_on": False,
+           "actions": [["init", {}], ["set", {_inputs(fmu)[0]: NAN}], ["step", 0.0, 5e-4]]} for fmu in PRODUCT]
+
+
+@pytest.fixture(scope="module")
+def bad_input_run(fmus, case):
+    """All cases in one child process: the host must survive every one of them."""
+    cases = [{"name": name, "fmu": fmu, "actions": actions} for name, fmu, actions, _ in BAD_INPUT]
+    result = case("case_actions.py", {"fmus": {n: str(fmus[n]) for n in PRODUCT},
+                                      "cases": cases + [PERCENT, *SILENT]})
+    assert len(result["cases"]) == len(cases) + 1 + len(SILENT)
+    return {c["name"]: c for c in result["cases"]}
+
+
+def test_bad_input_set_gives_error_statuses_and_messages_without_crash(bad_input_run):
+    assert len(BAD_INPUT) > 80  # the host survived every case (the child finished them all)
+    failures = []
+    for name, _, _, check in BAD_INPUT:
+        got = bad_input_run[name]
+        statuses = [a["status"] for a in got["actions"]]
+        if got["fatal"] or "Fatal" in statuses:
+            failures.append(f"{name}: fmi2Fatal")
+            continue
+        try:
+            check(got["actions"])
+        except AssertionError as e:
+            failures.append(f"{name}: {e}")
+    assert not failures, "\n".join(failures)
+
+
+def test_messages_are_safe_for_printf_loggers(bad_input_run):
+    """A '%' in a message is doubled, so a printf-style logger (fmpy's native proxy here) prints it as is."""
+    [action] = bad_input_run["percent"]["actions"]
+    assert any("method = '50% %s %d %n'" in m["message"] for m in action["log"]), action["log"]
+
+
+@pytest.mark.parametrize("fmu", PRODUCT)
+def test_logging_off_stays_silent_with_the_same_statuses(bad_input_run, fmu):
+    """With logging off the host gets no message (pythonfmu's logger filters) but the same statuses."""
+    actions = bad_input_run[f"logging off: {fmu}"]["actions"]
+    assert [a["status"] for a in actions] == ["OK", "OK", "Discard"]
+    assert all(a["log"] == [] for a in actions)
