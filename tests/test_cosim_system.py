@@ -17,6 +17,8 @@ def test_signal_kinds_match_their_formulas(tmp_path):
     np.testing.assert_allclose(sine, 0.5 + 2.0 * np.sin(2 * np.pi * 3.0 * t + 0.25))
     chirp = Signal("chirp", {"f0": 1.0, "f1": 11.0, "duration": 2.0}).evaluate(t)
     np.testing.assert_allclose(chirp, np.sin(2 * np.pi * (t + 2.5 * t**2)), atol=1e-12)
+    multi = Signal("multisine", {"amplitude": 0.5, "frequencies": [2.0, 7.0], "phases": [0.1, 1.0]})
+    np.testing.assert_allclose(multi.evaluate(t), 0.5 * (np.sin(4 * np.pi * t + 0.1) + np.sin(14 * np.pi * t + 1.0)))
     (tmp_path / "f.csv").write_text("time,force\n0,0\n1,10\n2,10\n")
     table = Signal("table", {"file": "f.csv", "column": "force"}, tmp_path)
     np.testing.assert_allclose(table.evaluate([0.0, 0.5, 1.5, 3.0]), [0.0, 5.0, 10.0, 10.0])
@@ -30,6 +32,7 @@ def test_signal_kinds_match_their_formulas(tmp_path):
     ("step", {"height": 1.0}, "unknown key(s) ['height']"),
     ("chirp", {"f0": 1, "f1": 2, "duration": 0}, "duration = 0 must be > 0 s"),
     ("table", {"file": "missing.csv", "column": "x"}, "does not exist"),
+    ("multisine", {"frequencies": [1, 2], "phases": [0]}, "equally long lists"),
 ])
 def test_bad_signals_are_refused_with_the_reason(kind, args, message):
     with pytest.raises(ValueError) as err:

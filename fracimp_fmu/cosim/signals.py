@@ -1,4 +1,4 @@
-"""Input signals for unconnected FMU inputs: constant, step, ramp, sine, chirp and tables from CSV.
+"""Input signals for unconnected FMU inputs: constant, step, ramp, sine, chirp, multisine, CSV tables.
 
 A signal is plain data (so a system file can hold it) evaluated vectorised at an array of times [s].
 """
@@ -18,6 +18,7 @@ KINDS = {
     "ramp": {"start_time": 0.0, "slope": 1.0, "offset": 0.0, "stop_time": np.inf},
     "sine": {"amplitude": 1.0, "frequency": None, "phase": 0.0, "offset": 0.0, "start_time": 0.0},
     "chirp": {"amplitude": 1.0, "f0": None, "f1": None, "duration": None, "offset": 0.0, "start_time": 0.0},
+    "multisine": {"amplitude": 1.0, "frequencies": None, "phases": None, "offset": 0.0},
     "table": {"file": None, "column": None, "interpolation": "linear"},
 }
 
@@ -51,6 +52,10 @@ class Signal:
             self._table = _read_table(Path(self.base_dir, self.params["file"]), self.params["column"])
             if self.params["interpolation"] not in ("linear", "hold"):
                 raise ValueError("table signal: interpolation must be 'linear' or 'hold'")
+        elif self.kind == "multisine":
+            f, ph = (np.asarray(self.params[k], dtype=float) for k in ("frequencies", "phases"))
+            if f.ndim != 1 or f.shape != ph.shape or f.size == 0 or not np.all(np.isfinite(f) & np.isfinite(ph)):
+                raise ValueError("multisine signal: frequencies and phases must be equally long lists of numbers")
         else:
             for k, v in self.params.items():
                 if not np.isfinite(float(v)) and k != "stop_time":
@@ -96,6 +101,12 @@ class Signal:
             y = p["amplitude"] * np.sin(2 * np.pi * (p["f0"] * tau + 0.5 * k * tau**2))
             inside = (t >= p["start_time"]) & (t <= p["start_time"] + p["duration"])
             return p["offset"] + np.where(inside, y, 0.0)
+        if self.kind == "multisine":
+            # Sum of sines (identification input): amplitude each, at the given frequencies [Hz] and phases.
+            f = np.asarray(p["frequencies"], dtype=float)
+            ph = np.asarray(p["phases"], dtype=float)
+            waves = np.sin(2 * np.pi * f * t[..., None] + ph)
+            return p["offset"] + p["amplitude"] * waves.sum(axis=-1)
         times, values = self._table
         if p["interpolation"] == "hold":
             idx = np.clip(np.searchsorted(times, t, side="right") - 1, 0, len(times) - 1)

@@ -1,0 +1,54 @@
+"""The master on our FMUs (issue: the multirate master): shipped systems, libcosim, the plain cores.
+
+These load pythonfmu FMUs, so each case runs in a child process judged by its result line (pythonfmu
+0.7.0 can abort at exit after correct output; see tests/conftest.py).
+"""
+
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from fracimp_fmu.cosim import load_system, save_system
+
+ORCHESTRATION = Path(__file__).parents[1] / "orchestration"
+
+
+@pytest.mark.parametrize("core", ["FractionalImpedance", "DobPowerAssist"])
+def test_libcosim_and_the_plain_core_loop_give_the_same_values(fmus, case, core):
+    r = case("case_cosim.py", {"plant": str(fmus["MotorPlant"]), "controller": str(fmus[core]), "core": core,
+                               "stop_time": 0.3})
+    for name in ("plant.x", "plant.v", "ctrl.F_m"):
+        got = r[name]
+        assert got["rows"] > 500
+        # Same integer-nanosecond time arithmetic as libcosim: bitwise, far inside the required 1e-9.
+        assert got["libcosim_same_times"] and got["libcosim_bitwise"], got
+        assert got["libcosim_max_rel"] <= 1e-9
+        assert got["python_loop_bitwise"], got
+        # The plain-Python loop of the cores (control.simulate_loop) uses the same time arithmetic too.
+        assert got["cores_max_rel"] == 0.0, (name, got)
+
+
+@pytest.mark.parametrize("system_file", ["impedance_loop.toml", "power_assist.toml"])
+def test_shipped_system_files_run_from_the_command_line(fmus, tmp_path, system_file):
+    """``fracimp run`` on the shipped files (with freshly built FMUs in place of fmus/dist)."""
+    system = load_system(ORCHESTRATION / system_file)
+    for inst in system.instances:
+        inst.fmu = fmus[inst.fmu.stem]
+    path = tmp_path / system_file
+    save_system(system, path)
+    out, png = tmp_path / "result.csv", tmp_path / "result.png"
+    proc = subprocess.run([sys.executable, "-m", "fracimp_fmu.cli", "run", str(path), "--out", str(out),
+                           "--plot", str(png), "--no-progress"], capture_output=True, text=True, timeout=300)
+    # Judged by the files it wrote and its report line, not by the exit code alone (pythonfmu's exit abort).
+    assert f"{system_file}: 2 s simulated" in proc.stdout, proc.stderr
+    data = np.genfromtxt(out, delimiter=",", names=True)
+    assert data.size == 20001 and png.stat().st_size > 20000
+    x = data["plantx"]
+    assert np.all(np.isfinite(x)) and np.max(np.abs(x)) > 0
+    if system_file == "power_assist.toml":
+        # A 1 N push from 0.1 s: the DOB's estimate settles on it; the assisted plant moves.
+        est = data["assistF_h_est"]
+        assert abs(est[-1] - 1.0) < 0.01 and abs(data["plantv"][-1]) > 1.0
