@@ -88,6 +88,18 @@ def _build(args):
     return run(args)
 
 
+def _demo_arguments(p):
+    p.add_argument("--out", type=Path, default=Path("demo"), help="output directory (default: demo)")
+
+
+@command("demo", "run the paper's figures and experiments; write PNGs and summary.md", _demo_arguments)
+def _demo(args):
+    from .demo import run_demo
+
+    print(f"wrote {run_demo(args.out)}")
+    return 0
+
+
 def main(argv=None):
     parser = argparse.ArgumentParser(prog="fracimp", description=__doc__.splitlines()[0])
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
