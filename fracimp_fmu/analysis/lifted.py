@@ -559,10 +559,12 @@ def measure_response(t, u, y, f_hz, t_start=None):
     f = np.atleast_1d(np.asarray(f_hz, dtype=float))
     out = np.zeros(f.size, complex)
     for j, fj in enumerate(f):
-        periods = np.floor((t.size - i0) * h * fj)
+        # The window's length in periods is an integer up to float jitter (times formed as integer ns /
+        # 1e9 put h an ulp below its nominal value): floor with a tolerance, never one period short.
+        periods = np.floor((t.size - i0) * h * fj + 1e-9)
         if periods < 1:
             raise ValueError(f"f = {fj:g} Hz: the window after t_start = {t_start:g} s holds no whole period")
-        n = int(round(periods / (fj * h)))
+        n = min(int(round(periods / (fj * h))), t.size - i0)
         e = np.exp(-1j * 2 * np.pi * fj * t[i0 : i0 + n])
         out[j] = (y[i0 : i0 + n] @ e) / (u[i0 : i0 + n] @ e)
     return out
