@@ -8,7 +8,9 @@ Jacobi transfer, a constant 1 N human force, 10 s simulated (100,000 plant steps
 - a minimal C master (bench/cmaster.c, compiled with gcc, dlopening the same FMU binaries): the floor
   of what the FMUs themselves cost;
 - libcosimpy (OSP libcosim) on the same system exported to OSP XML;
-- memory growth of our master over 1e6 plant steps (RSS sampled between chunks).
+- memory growth of our master over 1e6 plant steps (RSS sampled between chunks);
+- the masters' own cost: the same schedule on two small C FMUs (tests/cfmu, no Python inside), ours
+  against libcosimpy.
 
 Each measurement runs in its own process (pythonfmu 0.7.0 can abort at exit; a child's JSON line is its
 result). Writes ``bench/results/cosim.json``; ``--quick`` runs a short version for a smoke test.
@@ -34,6 +36,11 @@ def system_for(fmus, stop):
     from fracimp_fmu.cosim import System
 
     s = System(stop_time=stop)
+    if (fmus / "CLinear.fmu").exists():  # the C-FMU scenario: a lag loop on the same schedule
+        s.add("plant", fmus / "CLinear.fmu", 1e-4, tau=0.05).add("ctrl", fmus / "CLinear.fmu", 5e-4, k=-0.5)
+        s.connect("plant.y", "ctrl.u").connect("ctrl.y", "plant.u")
+        s.record = ["plant.y"]
+        return s
     s.add("plant", fmus / "MotorPlant.fmu", 1e-4).add("ctrl", fmus / "FractionalImpedance.fmu", 5e-4)
     s.connect("plant.x", "ctrl.x").connect("ctrl.F_m", "plant.F_m")
     s.drive("plant.F_h", 1.0)
@@ -54,14 +61,14 @@ def child(kind, fmus, stop):
         t0 = time.perf_counter()
         result = run_system(system, use_native=kind == "ours")
         return {"total_s": time.perf_counter() - t0, "wall_s": result.timing["stepping_s"],
-                "x_final": float(result["plant.x"][1][-1])}
+                "x_final": float(result[system.record[0]][1][-1])}
     if kind == "libcosim":
         from fracimp_fmu.cosim.libcosim import run_libcosim
 
         t0, timing = time.perf_counter(), {}
-        result = run_libcosim(system, ["plant.x"], timing=timing)
+        result = run_libcosim(system, system.record, timing=timing)
         return {"total_s": time.perf_counter() - t0, "wall_s": timing["stepping_s"],
-                "x_final": float(result["plant.x"][1][-1])}
+                "x_final": float(result[system.record[0]][1][-1])}
     if kind == "memory":
         samples = []
         run_system(system, output_interval=0.1, progress=lambda done, total: samples.append((done, rss_mb())))
@@ -140,12 +147,22 @@ def main(argv=None):
         results["c_master"] = c_master(fmus, stop, work)
         print(f"memory over {round(mem_stop / 1e-4):.0e} plant steps ...", file=sys.stderr, flush=True)
         results["memory"] = run_child("memory", fmus, mem_stop)
+        print("the masters alone, on C FMUs ...", file=sys.stderr, flush=True)
+        sys.path.insert(0, str(HERE.parent / "tests"))
+        from cfmu.build import build_c_fmu
+
+        cdir = work / "cfmus"
+        cdir.mkdir()
+        build_c_fmu(cdir)
+        results["c_fmus"] = {kind: run_child(kind, cdir, stop) for kind in ("ours", "ours-python", "libcosim")}
     c = results["c_master"]["wall_s"]
     rss = results["memory"]["rss_mb"]
+    cf = results["c_fmus"]
     results["ratios"] = {
         "ours_over_c_master": results["ours"]["wall_s"] / c,
         "ours_python_over_c_master": results["ours-python"]["wall_s"] / c,
         "libcosim_over_ours": results["libcosim"]["wall_s"] / results["ours"]["wall_s"],
+        "c_fmus_libcosim_over_ours": cf["libcosim"]["wall_s"] / cf["ours"]["wall_s"],
     }
     results["memory_growth_mb"] = rss[-1][1] - rss[len(rss) // 10][1]
     results["same_x_final"] = {k: results[k]["x_final"] for k in ("ours", "ours-python", "libcosim", "c_master")}
@@ -161,6 +178,10 @@ def main(argv=None):
     print(f"ours / C master = {r['ours_over_c_master']:.2f} (target <= 2.0); "
           f"libcosim / ours = {r['libcosim_over_ours']:.1f} (target >= 5); "
           f"memory growth {results['memory_growth_mb']:.2f} MB over the last 90 % of the long run")
+    print(f"masters alone (C FMUs): ours {1e6 * cf['ours']['wall_s'] / results['plant_steps']:.2f} us/step, "
+          f"Python loop {1e6 * cf['ours-python']['wall_s'] / results['plant_steps']:.2f}, libcosim "
+          f"{1e6 * cf['libcosim']['wall_s'] / results['plant_steps']:.2f} "
+          f"(libcosim / ours = {r['c_fmus_libcosim_over_ours']:.1f})")
     print(f"wrote {args.out}")
     return 0
 
