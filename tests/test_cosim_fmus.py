@@ -52,3 +52,9 @@ def test_shipped_system_files_run_from_the_command_line(fmus, tmp_path, system_f
         # A 1 N push from 0.1 s: the DOB's estimate settles on it; the assisted plant moves.
         est = data["assistF_h_est"]
         assert abs(est[-1] - 1.0) < 0.01 and abs(data["plantv"][-1]) > 1.0
+
+
+def test_an_fmu_runs_again_in_the_same_process_with_code_it_imports_later(fmus, case):
+    """The master keeps unpacked FMUs until exit: a Python FMU's modules outlive its instances."""
+    r = case("case_rerun.py", {"plant": str(fmus["MotorPlant"]), "assist": str(fmus["DobPowerAssist"])})
+    assert r["finite"] and all(v > 0 for v in r["finals"]), r

@@ -12,13 +12,15 @@ its two end times, the arithmetic libcosim uses, so the two masters hand FMUs bi
 the stop time.
 """
 
+import atexit
 import ctypes
 import math
 import shutil
 import sys
 import tempfile
 import time as _time
-from ctypes import POINTER, byref, c_double, c_int, c_uint, c_void_p
+from ctypes import POINTER, c_double, c_int, c_uint, c_void_p
+from pathlib import Path
 
 import numpy as np
 from fmpy import extract
@@ -148,7 +150,6 @@ def run_system(system, *, stop_time=None, output_interval=None, progress=False, 
     callbacks.allocateMemory = fmi2CallbackAllocateMemoryTYPE(calloc)
     callbacks.freeMemory = fmi2CallbackFreeMemoryTYPE(free)
 
-    tmp = tempfile.mkdtemp(prefix="fracimp-cosim-")
     slaves = {}
 
     def check(slave, status, call, t):
@@ -157,12 +158,8 @@ def run_system(system, *, stop_time=None, output_interval=None, progress=False, 
             raise CosimError(slave.name, call, t, status, log_sink.messages.get(slave.name, []))
 
     try:
-        unzipped = {}
         for inst in system.instances:
-            key = str(inst.fmu.resolve())
-            if key not in unzipped:
-                unzipped[key] = extract(str(inst.fmu), unzipdir=tempfile.mkdtemp(dir=tmp))
-            slaves[inst.name] = _Slave(inst, descriptions[inst.name], unzipped[key], callbacks, logging_on)
+            slaves[inst.name] = _Slave(inst, descriptions[inst.name], _unzipped(inst.fmu), callbacks, logging_on)
         plan = _Plan(system, slaves, steps, macro, start)
         t0 = seconds(start)
         for inst in system.instances:
@@ -214,7 +211,28 @@ def run_system(system, *, stop_time=None, output_interval=None, progress=False, 
                 s.fmu.fmi2FreeInstance(s.c)
             except Exception:  # freeing must reach every instance even if one misbehaves
                 pass
-        shutil.rmtree(tmp, ignore_errors=True)
+
+
+_UNZIPPED = {}  # (path, mtime, size) -> folder, under one temporary root removed at exit
+_UNZIP_ROOT = []
+
+
+def _unzipped(fmu):
+    """The FMU unpacked once per process, kept until exit.
+
+    An FMU that embeds Python (pythonfmu) keeps its modules imported after the instance is freed, and may
+    read its files later (a module imported on first use); deleting the folder after a run would break
+    the next run of the same FMU in this process.
+    """
+    fmu = Path(fmu).resolve()
+    stat = fmu.stat()
+    key = (str(fmu), stat.st_mtime_ns, stat.st_size)
+    if key not in _UNZIPPED:
+        if not _UNZIP_ROOT:
+            _UNZIP_ROOT.append(tempfile.mkdtemp(prefix="fracimp-cosim-"))
+            atexit.register(shutil.rmtree, _UNZIP_ROOT[0], True)
+        _UNZIPPED[key] = extract(str(fmu), unzipdir=tempfile.mkdtemp(dir=_UNZIP_ROOT[0]))
+    return _UNZIPPED[key]
 
 
 def _set_parameters(slave, parameters, check, t0):
