@@ -4,7 +4,8 @@
 2. §IV: the robustness / assistance trade-off (Fig. 10, Eq. 10).
 3. The FMUs are built, then run by the master as users run them (scripts and system files of
    ``orchestration/``, each in its own process: pythonfmu can abort a process at exit):
-   the felt impedance for r = 0, 0.5, 1 (Eq. 9) and the force-sensor-less power assist.
+   Fig. 7 step responses, the felt impedance for r = 0, 0.5, 1 (Eq. 9), the force-sensor-less power
+   assist (Eq. 12) and the robustness sweep (Fig. 10, Eq. 10).
 4. ``summary.md`` with the numbers.
 """
 
@@ -14,11 +15,11 @@ import sys
 import time
 from pathlib import Path
 
-from .cosim import load_system, save_system
-
 __all__ = ["run_demo"]
 
 ORCHESTRATION = Path(__file__).resolve().parents[1] / "orchestration"
+# The experiment scripts of orchestration/ (name, extra arguments), each run in its own process.
+EXPERIMENTS = (("step_responses", ()), ("felt_impedance", ()), ("power_assist", ()))
 
 
 def _say(text):
@@ -50,60 +51,50 @@ def run_demo(out_dir="demo"):
     fmus = out / "fmus"
     build_fmus(fmus, progress=_say)
     _say("4/4 co-simulations through the FMUs")
-    felt_log = _child([str(ORCHESTRATION / "felt_impedance.py"), "--out", str(out / "felt_impedance"),
-                       "--fmus", str(fmus)], "felt impedance")
-    system = load_system(ORCHESTRATION / "power_assist.toml")
-    for inst in system.instances:
-        inst.fmu = fmus / inst.fmu.name
-    save_system(system, out / "power_assist.toml")
-    _child(["-m", "fracimp_fmu.cli", "run", str(out / "power_assist.toml"), "--out",
-            str(out / "power_assist.csv"), "--plot", str(out / "power_assist.png"), "--no-progress"],
-           "power assist")
+    logs = {}
+    for name, extra in EXPERIMENTS:
+        _say(f"    {name}")
+        logs[name] = _child([str(ORCHESTRATION / f"{name}.py"), "--out", str(out / name), "--fmus", str(fmus),
+                             *extra], name)
     summary = out / "summary.md"
-    summary.write_text(_summary(out, felt_log, time.perf_counter() - t0))
+    summary.write_text(_summary(out, logs, time.perf_counter() - t0))
     _say(f"wrote {summary} ({time.perf_counter() - t0:.0f} s)")
     return summary
 
 
-def _summary(out, felt_log, seconds):
+def _summary(out, logs, seconds):
     fig2 = json.loads((out / "compare" / "fig2.json").read_text())
     lines = ["# fracimp-fmu demo", "",
              f"Made by `fracimp demo` in {seconds:.0f} s. Figures are beside this file.", "",
              "## Fractional integrators (paper §II)", "",
              "`compare/fig2.png`: first-order multirate approximations of 1/s^0.5 (T = 1 ms, m = 2), the "
-             "paper's published coefficients against our GSPO fit on each band:", ""]
-    lines += ["| band | published RMS gain / phase | J | stable | GSPO fit RMS gain / phase | J |",
-              "|---|---|---|---|---|---|"]
+             "paper's published coefficients against our GSPO fit on each band:", "",
+             "| band | published RMS gain / phase | J | stable | GSPO fit RMS gain / phase | J |",
+             "|---|---|---|---|---|---|"]
     for band in ("a", "b", "c"):
         p, g = fig2[band]["published"], fig2[band]["gspo"]
         lo, hi = fig2[band]["band_hz"]
+        stable = "yes" if p["stable"] else f"no, pole radius {p['pole_radius']:.4f}"
         lines.append(f"| ({band}) {lo:g}-{hi:g} Hz | {p['errors']['rms_gain_db']:.2f} dB / "
-                     f"{p['errors']['rms_phase_deg']:.2f} deg | {p['errors']['J']:.3g} | "
-                     f"{'yes' if p['stable'] else 'no, pole radius %.4f' % p['pole_radius']} | "
+                     f"{p['errors']['rms_phase_deg']:.2f} deg | {p['errors']['J']:.3g} | {stable} | "
                      f"{g['errors']['rms_gain_db']:.2f} dB / {g['errors']['rms_phase_deg']:.2f} deg | "
                      f"{g['errors']['J']:.3g} |")
-    lines += ["",
-              "`compare/table.md`: every method's errors on the three bands. `compare/fig3.png` (CFE), "
-              "`compare/fig4.png` (CRONE), `compare/fig7.png` (step responses).", "",
+    lines += ["", "`compare/table.md`: every method's errors on the three bands. `compare/fig3.png` (CFE), "
+              "`compare/fig4.png` (CRONE), `compare/fig7.png` (step responses from the filters).", "",
               "## Robustness against assistance (paper §IV, Fig. 10)", "",
               "`tradeoff/tradeoff.png`: more assistance, less tolerated model error; the Q-filter order moves "
-              "the heavy-plant side only.", "",
-              "## Felt impedance through the FMUs (Eq. 9)", "",
-              "`felt_impedance/felt_impedance.png`: F_h / v measured in co-simulation (plant 0.1 ms, "
-              "controller 0.5 ms) for r = 0 (damper), 0.5 and 1 (spring):", "", "```", felt_log.strip(), "```",
-              "", "## Force-sensor-less power assist", "",
-              "`power_assist.png`: a 1 N push at 0.1 s; the disturbance observer estimates it from the position "
-              "alone (`assist.F_h_est`) and the motor assists it.", ""]
-    est = _final_estimate(out / "power_assist.csv")
-    if est is not None:
-        lines += [f"Estimated human force at the end: {est:.4f} N (true 1 N).", ""]
+              "the heavy-plant side only.", ""]
+    sections = {
+        "step_responses": ("Fig. 7 through the FMUs", "`step_responses/step_responses.png`: integrator, "
+                           "low-pass and fractional integrator realised by the FMUs, against the library."),
+        "felt_impedance": ("Felt impedance through the FMUs (Eq. 9)", "`felt_impedance/felt_impedance.png`: "
+                           "F_h / v measured in co-simulation (plant 0.1 ms, controller 0.5 ms) for r = 0 "
+                           "(damper), 0.5 and 1 (spring)."),
+        "power_assist": ("Force-sensor-less power assist (Eq. 12)", "`power_assist/power_assist.png`: the "
+                         "disturbance observer's estimate of the human force against the true one, assisted "
+                         "against unassisted motion, Q-filter order 1 against 1.5."),
+    }
+    for name, log in logs.items():
+        title, text = sections[name]
+        lines += [f"## {title}", "", text, "", "```", log.strip() or "(no output: see the demo's log)", "```", ""]
     return "\n".join(lines)
-
-
-def _final_estimate(csv):
-    if not csv.exists():
-        return None
-    import numpy as np
-
-    data = np.genfromtxt(csv, delimiter=",", names=True)
-    return float(data["assistF_h_est"][-1])
