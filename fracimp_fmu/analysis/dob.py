@@ -18,8 +18,7 @@ from scipy.linalg import expm
 from ..checks import integer_at_least, nonnegative, positive
 from ..control.dob import DobPowerAssist, check_parameters
 from ..control.plant import MotorPlant
-from .impedance import Stability
-from .lifted import TickSystem, jacobi_loop, loop_margins
+from .lifted import TickSystem, jacobi_loop, loop_margins, stability_of
 
 __all__ = ["DobLoop", "H_PLANT", "delay_margin", "stability_boundary", "tick_system", "discrete_loop",
            "discrete_admittance", "discrete_stability", "discrete_margins", "discrete_boundary",
@@ -439,10 +438,7 @@ def discrete_stability(core, plant, **loop):
     The position is not an output: its offset is an equilibrium (the controller sees only differences
     of ``x``) and must not count as instability.
     """
-    sys = discrete_loop(core, plant, **loop)
-    lam, seen = sys.modes()
-    rho = float(np.max(np.abs(lam[seen]))) if seen.any() else 0.0
-    return Stability(rho < 1.0, rho, sys.period, lam, seen)
+    return stability_of(discrete_loop(core, plant, **loop))
 
 
 def discrete_margins(core, plant, f_grid=None, **loop):

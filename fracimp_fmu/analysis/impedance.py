@@ -7,13 +7,11 @@ ZOH plant at ``h_plant``). A simulation or co-simulation measures ``Z`` with
 :func:`~.lifted.measure_response` (``measure_response(t, v, F_h, f)``) and must match the latter.
 """
 
-from dataclasses import dataclass
-
 import numpy as np
 
 from ..control.impedance import FractionalImpedance, derivative_filter
 from ..control.plant import MotorPlant
-from .lifted import PeriodicSystem, TickSystem, jacobi_loop, loop_margins
+from .lifted import PeriodicSystem, Stability, TickSystem, jacobi_loop, loop_margins, stability_of
 
 __all__ = ["H_PLANT", "Stability", "controller_ticks", "default_margins", "impedance_continuous",
            "impedance_discrete", "impedance_loop", "margins", "return_ratio", "stability", "velocity_stability"]
@@ -109,23 +107,6 @@ def impedance_discrete(f_hz, ctrl, plant, h_plant=H_PLANT, h_ctrl=None):
     return 1.0 / H[:, 1, 0]
 
 
-@dataclass(frozen=True)
-class Stability:
-    """Stability of the lifted closed loop (eigenvalues of the monodromy over one period)."""
-
-    stable: bool
-    spectral_radius: float  # over the modes seen in x, v or F_m
-    period: float  # [s] of the lifted system
-    poles: np.ndarray  # all eigenvalues of the monodromy, z-plane at the period
-    observed: np.ndarray  # bool per pole
-
-
-def _stability(sys):
-    lam, seen = sys.modes()
-    rho = float(np.max(np.abs(lam[seen]))) if seen.any() else 0.0
-    return Stability(rho < 1.0, rho, sys.period, lam, seen)
-
-
 def stability(ctrl, plant, h_plant=H_PLANT, h_ctrl=None):
     """Eigenvalues of the lifted loop; modes seen in ``x``, ``v`` or ``F_m`` must lie inside the unit circle.
 
@@ -138,7 +119,7 @@ def stability(ctrl, plant, h_plant=H_PLANT, h_ctrl=None):
     damper), so such a loop is reported with ``spectral_radius = 1``; use :func:`velocity_stability`
     for the force/velocity dynamics.
     """
-    return _stability(impedance_loop(ctrl, plant, h_plant, h_ctrl, reference="x_ref"))
+    return stability_of(impedance_loop(ctrl, plant, h_plant, h_ctrl, reference="x_ref"))
 
 
 def _velocity_loop(ctrl, plant, h_plant, h_ctrl, loop_gain=1.0):
@@ -150,7 +131,7 @@ def _velocity_loop(ctrl, plant, h_plant, h_ctrl, loop_gain=1.0):
 
 def velocity_stability(ctrl, plant, h_plant=H_PLANT, h_ctrl=None):
     """Like :func:`stability` but for the modes seen in ``v`` or ``F_m`` (a damper's drift excluded)."""
-    return _stability(_velocity_loop(ctrl, plant, h_plant, h_ctrl))
+    return stability_of(_velocity_loop(ctrl, plant, h_plant, h_ctrl))
 
 
 def return_ratio(f_hz, ctrl, plant, h_plant=H_PLANT, h_ctrl=None):

@@ -17,8 +17,8 @@ from scipy.linalg import expm
 
 from ..checks import integer_at_least, positive
 
-__all__ = ["TickSystem", "PeriodicSystem", "Margins", "jacobi_loop", "tf_to_ss", "zoh", "loop_margins",
-           "gain_margin_exact", "measure_response", "bin_frequencies"]
+__all__ = ["ROUNDING", "Stability", "stability_of", "TickSystem", "PeriodicSystem", "Margins", "jacobi_loop",
+           "tf_to_ss", "zoh", "loop_margins", "gain_margin_exact", "measure_response", "bin_frequencies"]
 
 
 def _mat(a):
@@ -70,6 +70,29 @@ def zoh(A, B, h):
     big[:n, :n], big[:n, n:] = A * h, B * h
     e = expm(big)
     return e[:n, :n], e[:n, n:]
+
+
+# A mode this close to the unit circle counts as on it: an eigenvalue 1 (a damper's drifting position)
+# comes out of the monodromy's eigen-decomposition as 1 - 1e-15 or so.
+ROUNDING = 1e-9
+
+
+@dataclass(frozen=True)
+class Stability:
+    """Stability of a lifted closed loop (eigenvalues of the monodromy over one period)."""
+
+    stable: bool
+    spectral_radius: float  # over the observed modes
+    period: float  # [s] of the lifted system
+    poles: np.ndarray  # all eigenvalues of the monodromy, z-plane at the period
+    observed: np.ndarray  # bool per pole
+
+
+def stability_of(sys):
+    """:class:`Stability` of a :class:`PeriodicSystem`: its observed modes decide."""
+    lam, seen = sys.modes()
+    rho = float(np.max(np.abs(lam[seen]))) if seen.any() else 0.0
+    return Stability(rho < 1.0 - ROUNDING, rho, sys.period, lam, seen)
 
 
 @dataclass(frozen=True)
@@ -279,8 +302,9 @@ class PeriodicSystem:
         return float(np.max(np.abs(lam))) if lam.size else 0.0
 
     def is_stable(self, margin=0.0, observed_only=True):
-        """True when every (observed) mode lies strictly inside the circle of radius ``1 - margin``."""
-        return self.spectral_radius(observed_only) < 1.0 - margin
+        """True when every (observed) mode lies strictly inside the circle of radius ``1 - margin``
+        (at least :data:`ROUNDING` inside it)."""
+        return self.spectral_radius(observed_only) < 1.0 - max(margin, ROUNDING)
 
     def simulate(self, w, x0=None):
         """Outputs ``y_i`` for inputs ``w_i`` (shape ``(N, nw)``), from ``x0`` (default rest)."""
