@@ -5,6 +5,8 @@ it. Bad input exits with status 2 and a one-line message naming the argument (no
 """
 
 import argparse
+import json
+import re
 import sys
 from pathlib import Path
 
@@ -15,6 +17,13 @@ _COMMANDS = {}
 
 class UsageError(ValueError):
     """A bad argument: reported on one line, exit status 2."""
+
+
+class _Parser(argparse.ArgumentParser):
+    """argparse, but its errors are one line (``prog: error: message``, no usage block), exit status 2."""
+
+    def error(self, message):
+        self.exit(2, f"{self.prog}: error: {message}\n")
 
 
 def command(name, help, arguments):
@@ -100,8 +109,85 @@ def _demo(args):
     return 0
 
 
+# Library messages start with the Python name of the bad value ("r = 2.5 ..."); name the CLI option instead.
+_FIT_OPTIONS = {"r": "--order", "q": "--order", "tau": "--tau", "order": "--n", "rate_ratio": "--rate-ratio",
+                "T": "--T", "band": "--band"}
+
+
+def _usage_error(err, options):
+    """A library ValueError as a UsageError naming the command-line option it came from."""
+    name = re.match(r"\s*(\w+)", str(err))
+    option = options.get(name.group(1)) if name else None
+    return UsageError(f"argument {option}: {err}" if option else str(err))
+
+
+def _fit_arguments(p):
+    p.add_argument("--kind", choices=("integrator", "differentiator", "lowpass"), default="integrator",
+                   help="target: s^-R (default), s^R, or (TAU s + 1)^-R")
+    p.add_argument("--order", type=float, required=True, metavar="R", help="fractional order of the target")
+    p.add_argument("--tau", type=float, metavar="TAU", help="time constant [s] of the low-pass (--kind lowpass)")
+    p.add_argument("--band", type=float, nargs=2, required=True, metavar=("F_LO", "F_HI"), help="fit band [Hz]")
+    p.add_argument("--n", type=int, default=1, help="filter order n (default 1)")
+    p.add_argument("--rate-ratio", type=int, default=2, metavar="M", help="output/input rate ratio m >= 2 (default 2)")
+    p.add_argument("--T", type=float, default=1e-3, help="slow (input) period [s] (default 1e-3)")
+    p.add_argument("--seed", type=int, default=0, help="GSPO seed (default 0); equal seeds, equal results")
+    p.add_argument("--hold-aware", action="store_true",
+                   help="fit hold + filter (what the multirate system does) instead of the fast-rate filter")
+    p.add_argument("--json", type=Path, metavar="FILE", help="write the fit (coefficients, errors, provenance) as JSON")
+    p.add_argument("--no-progress", action="store_true", help="do not show progress")
+
+
+def _fit_report(res):
+    import numpy as np
+
+    f, e = res.filter, res.errors
+    nums = "  ".join(f"{v:.10g}" for v in f.num)
+    dens = "  ".join(f"{v:.10g}" for v in f.den)
+    other = "hold-aware" if res.objective == "fast-rate" else "fast-rate"
+    return "\n".join([
+        f"{res.target.label()} on {res.band[0]:g}-{res.band[1]:g} Hz: multirate filter n = {f.order}, "
+        f"m = {f.rate_ratio}, T = {f.T:g} s ({res.method}, seed {res.seed}, {res.objective} objective)",
+        f"  num, powers of z^-1:       {nums}",
+        f"  den, powers of z^-1/{f.rate_ratio}:     {dens}",
+        f"  scale:                     {f.scale:.10g}  (the physical filter is scale * num / den)",
+        f"  errors:                    RMS {e.rms_gain_db:.4g} dB, {e.rms_phase_deg:.4g} deg; "
+        f"max {e.max_gain_db:.4g} dB, {e.max_phase_deg:.4g} deg; J = {e.J:.6g}",
+        f"  {other} view:           J = {res.errors_by_objective[other].J:.6g}",
+        f"  poles:                     max |p| = {np.max(np.abs(f.poles())):.6f} "
+        f"({'stable' if f.is_stable() else 'UNSTABLE'}, margin {res.pole_margin:g})",
+        f"  fitted in {res.seconds:.2f} s, {res.nfev} evaluations",
+    ])
+
+
+@command("fit", "fit a multirate filter to s^-r, s^r or (tau s + 1)^-q with GSPO (paper §II-B)", _fit_arguments)
+def _fit(args):
+    from .fractional import differentiator, integrator, lowpass
+    from .fractional.fit import FitProblem, fit_multirate
+
+    if (args.kind == "lowpass") != (args.tau is not None):
+        raise UsageError("argument --tau: required with --kind lowpass, and only then")
+    try:
+        target = (lowpass(args.order, args.tau) if args.kind == "lowpass"
+                  else {"integrator": integrator, "differentiator": differentiator}[args.kind](args.order))
+        options = dict(order=args.n, rate_ratio=args.rate_ratio, T=args.T, hold_aware=args.hold_aware)
+        FitProblem(target, args.band, **options)  # every check, before the slow part
+    except ValueError as err:
+        raise _usage_error(err, _FIT_OPTIONS) from None
+    try:
+        if args.json:
+            args.json.parent.mkdir(parents=True, exist_ok=True)  # fail before the fit, not after it
+        res = fit_multirate(target, args.band, seed=args.seed, progress=not args.no_progress, **options)
+        print(_fit_report(res))
+        if args.json:
+            args.json.write_text(json.dumps(res.to_dict(), indent=1) + "\n")
+            print(f"wrote {args.json}")
+    except OSError as err:
+        raise UsageError(f"argument --json: cannot write {str(args.json)!r}: {err.strerror}") from None
+    return 0
+
+
 def main(argv=None):
-    parser = argparse.ArgumentParser(prog="fracimp", description=__doc__.splitlines()[0])
+    parser = _Parser(prog="fracimp", description=__doc__.splitlines()[0])
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
     for name, (_, help, arguments) in _COMMANDS.items():
         arguments(sub.add_parser(name, help=help, description=help))

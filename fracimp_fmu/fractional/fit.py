@@ -12,10 +12,12 @@ Parametrisation (``n`` filter order, ``m`` rate ratio). The filter is ``f = c_0 
 The search point ``theta = [b_1 .. b_n, k_1 .. k_mn]``; :class:`FitProblem` gives its ``J``, vectorised
 over a whole swarm. The global optimisers search only the poles: for given reflection coefficients the best
 numerator is nearly a linear least-squares problem (``log(1 + e) ~ e``), so it is solved by weighted least
-squares plus two Gauss–Newton steps, vectorised over the swarm (variable projection). That turns the
+squares plus a Gauss–Newton step, vectorised over the swarm (variable projection). That turns the
 numerator dimensions, where most of the fit's spurious local minima lie, into a closed-form solve. The
-swarm searches ``u = arctanh(k)`` in ``[-U_SEARCH, U_SEARCH]``: a log-like coordinate that resolves poles
-close to the margin. A final local polish frees everything (``b`` and unbounded ``u``) and keeps the better.
+swarm searches ``s in [-1, 1]`` with ``k = sin(pi s / 2)``: the box edges are exactly the margin circle
+(many optima put a pole there) and near them ``k`` moves only quadratically, which resolves poles close to
+the margin. A final local polish frees everything (``b`` and ``u = arctanh k``, unbounded) and keeps the
+better point.
 """
 
 import time
@@ -25,21 +27,22 @@ from math import comb
 import numpy as np
 from scipy import optimize
 
+from ..checks import in_range, integer_at_least
 from .gspo import ProgressLine, gspo_minimize
 from .metrics import K_DEFAULT, FitErrors, check_band, evaluate, frequency_grid
 from .multirate import MultirateFilter, check_rate, hold_response
 from .targets import Target
 
 __all__ = ["FitProblem", "FitResult", "fit_multirate", "polish", "poly_from_reflection",
-           "reflection_from_poly", "POLE_MARGIN_DEFAULT", "U_SEARCH"]
+           "reflection_from_poly", "POLE_MARGIN_DEFAULT", "GSPO_DEFAULTS"]
 
 POLE_MARGIN_DEFAULT = 1e-3
-U_SEARCH = 5.0  # swarm box for arctanh(k): |k| <= 0.99991; the polish may go beyond
 _W_GAIN, _W_PHASE = 20.0 / np.log(10.0), 180.0 / np.pi  # d(e_g)/d(ln|.|) [dB], d(e_p)/d(angle) [deg]
-_GAUSS_NEWTON_STEPS = 2
-# GSPO settings of the fit, measured in bench/fit.py (swarm = 20 per search dimension)
-GSPO_DEFAULTS = {"max_iter": 400, "restarts": 3, "patience": 25, "tol": 1e-7, "topology": "ring",
-                 "gs_every": 3, "gs_evals": 10}
+_GAUSS_NEWTON_STEPS = 1
+# GSPO settings of the fit (tuned with bench/fit.py). Per search dimension: 20 particles and 150
+# iterations. A run that improves by < 1e-5 over 20 iterations has found its basin (the polish does the
+# rest), so a fresh swarm starts: up to 6 runs, each run's best is polished.
+GSPO_DEFAULTS = {"restarts": 5, "patience": 20, "tol": 1e-5, "topology": "ring", "gs_evals": 10}
 
 
 def poly_from_reflection(k):
@@ -74,14 +77,23 @@ def reflection_from_poly(a):
     return k
 
 
-def _check_order(order):
-    try:
-        ok = int(order) == order and order >= 1 and not isinstance(order, bool)
-    except (TypeError, ValueError):
-        ok = False
-    if not ok:
-        raise ValueError(f"order = {order!r} must be an integer >= 1 (the filter order n)")
-    return int(order)
+class _ReIm:
+    """A complex matrix ``B`` kept as real and imaginary parts, multiplied with real matrix products only."""
+
+    def __init__(self, B):
+        self.re, self.im = np.ascontiguousarray(B.real), np.ascontiguousarray(B.imag)
+
+    def times(self, A):
+        """``A @ B`` for a real ``A``."""
+        return A @ self.re + 1j * (A @ self.im)
+
+    def real_of(self, A):
+        """``Re(A @ B)`` for a complex ``A``."""
+        return A.real @ self.re - A.imag @ self.im
+
+    def imag_of(self, A):
+        """``Im(A @ B)`` for a complex ``A``."""
+        return A.real @ self.im + A.imag @ self.re
 
 
 class FitProblem:
@@ -89,38 +101,41 @@ class FitProblem:
 
     Parameters are those of :func:`fit_multirate`. Calling the problem on ``theta`` of shape ``(P, D)``
     returns ``J`` of every row (``D = n + m n``); :meth:`search` is the pole-only objective of the global
-    optimisers on ``u`` of shape ``(P, m n)`` inside :attr:`search_bounds`.
+    optimisers on ``s`` of shape ``(P, m n)`` inside :attr:`search_bounds` (``[-1, 1]`` each).
     """
 
     def __init__(self, target, band, *, order=1, rate_ratio=2, T=1e-3, hold_aware=False, K=K_DEFAULT,
                  pole_margin=POLE_MARGIN_DEFAULT):
         if not isinstance(target, Target):
             raise ValueError(f"target = {target!r} must be a Target (integrator, differentiator, lowpass)")
-        n = _check_order(order)
+        n = integer_at_least("order", order, 1)
         T, m = check_rate(T, rate_ratio)
-        if m < 2:
-            raise ValueError(f"rate_ratio = {rate_ratio!r} must be an integer >= 2 for a multirate fit")
+        m = integer_at_least("rate_ratio", m, 2)  # a multirate fit: m = 1 is not one
         self.band = check_band(band, T, m)
-        if not (np.isfinite(pole_margin) and 0.0 < pole_margin < 1.0):
-            raise ValueError(f"pole_margin = {pole_margin!r} must lie in (0, 1)")
+        pole_margin = in_range("pole_margin", pole_margin, 0.0, 1.0)
         self.f_hz = frequency_grid(self.band, K)
         self.target, self.n, self.m, self.T, self.K = target, n, m, T, int(K)
         self.hold_aware, self.pole_margin = bool(hold_aware), float(pole_margin)
         self.scale = target.scale(T)
         x = np.exp(-1j * 2 * np.pi * self.f_hz * T / m)  # one fast delay on the grid
-        self._x_pow = x[:, None] ** np.arange(m * n + 1)  # denominator basis x^i, (K, m n + 1)
-        self._xm_pow = self._x_pow[:, :: m]  # numerator basis z^-i = x^(m i), (K, n + 1)
+        # Every product below is split into real matrix products: complex ones (zgemm) run up to 300x
+        # slower with multithreaded OpenBLAS on a busy machine, real ones (dgemm) do not.
+        x_pow = x[None, :] ** np.arange(m * n + 1)[:, None]  # denominator basis x^i, (m n + 1, K)
+        self._den_basis = _ReIm(x_pow)
+        self._num_basis = _ReIm(x_pow[:: m])  # numerator basis z^-i = x^(m i), (n + 1, K)
         # Products of basis pairs for the normal equations of the numerator (see _solve_numerator).
         i, j = np.divmod(np.arange((n + 1) ** 2), n + 1)
-        self._pair_conj = (self._xm_pow[:, i] * np.conj(self._xm_pow[:, j])).real  # (K, (n+1)^2)
-        self._pair_prod = self._xm_pow[:, i] * self._xm_pow[:, j]
+        xm = x_pow[:: m].T
+        self._pair_conj = (xm[:, i] * np.conj(xm[:, j])).real  # (K, (n+1)^2)
+        self._pair_prod = _ReIm(xm[:, i] * xm[:, j])
+        self._num_basis_t = _ReIm(xm)
         # 1/F as the raw ratio N/A must meet it: without scale (and hold, if the objective models it).
         seen = self.scale * (hold_response(x, m) if self.hold_aware else 1.0)
         self._inv_raw = seen / target.response(2 * np.pi * self.f_hz)
         self._rho_pow = (1.0 - self.pole_margin) ** np.arange(m * n + 1)
         b_max = [comb(n, i) * 2.0**i for i in range(1, n + 1)]
         self.bounds = np.array([(-b, b) for b in b_max] + [(-1.0, 1.0)] * (m * n))
-        self.search_bounds = np.array([(-U_SEARCH, U_SEARCH)] * (m * n))
+        self.search_bounds = np.array([(-1.0, 1.0)] * (m * n))
 
     @property
     def objective_name(self):
@@ -136,11 +151,11 @@ class FitProblem:
 
     def _inv_target(self, k):
         """``1 / (A F)`` on the grid for reflection coefficients ``k`` (rows = candidates)."""
-        return self._inv_raw / (self._denominator(k) @ self._x_pow.T)
+        return self._inv_raw / self._den_basis.times(self._denominator(k))
 
     def _errors_of(self, num, inv):
         """Gain errors [dB] and phase errors [deg] of ``+f`` and ``-f`` for numerators ``num``."""
-        ratio = (num @ self._xm_pow.T) * inv
+        ratio = self._num_basis.times(num) * inv
         with np.errstate(divide="ignore", invalid="ignore"):
             e_g = _W_GAIN * np.log(np.abs(ratio))
         e_p = np.degrees(np.angle(ratio))
@@ -173,7 +188,7 @@ class FitProblem:
         iterates = [c]
         for _ in range(_GAUSS_NEWTON_STEPS):
             with np.errstate(divide="ignore", invalid="ignore"):
-                w = 1.0 / (c @ self._xm_pow.T)  # d ln N / d c_i = z^-i / N
+                w = 1.0 / self._num_basis.times(c)  # d ln N / d c_i = z^-i / N
                 ratio = inv / w
                 dc = self._solve_numerator(w, _W_GAIN * np.log(np.abs(ratio)), _W_PHASE * np.angle(ratio))
             c = np.where(np.isfinite(dc), c - dc, c)
@@ -196,8 +211,9 @@ class FitProblem:
         """
         q = self.n + 1
         alpha, beta = (_W_GAIN**2 + _W_PHASE**2) / 2.0, (_W_GAIN**2 - _W_PHASE**2) / 2.0
-        gram = alpha * ((w.real**2 + w.imag**2) @ self._pair_conj) + beta * ((w * w) @ self._pair_prod).real
-        rhs = ((w * (_W_GAIN * y_gain)) @ self._xm_pow).real + ((w * (_W_PHASE * y_phase)) @ self._xm_pow).imag
+        gram = alpha * ((w.real**2 + w.imag**2) @ self._pair_conj) + beta * self._pair_prod.real_of(w * w)
+        rhs = (self._num_basis_t.real_of(w * (_W_GAIN * y_gain))
+               + self._num_basis_t.imag_of(w * (_W_PHASE * y_phase)))
         gram = gram.reshape(-1, q, q)
         with np.errstate(all="ignore"):
             try:
@@ -205,14 +221,19 @@ class FitProblem:
             except np.linalg.LinAlgError:  # a singular candidate: fall back to pseudo-inverses
                 return (np.linalg.pinv(gram) @ rhs[:, :, None])[:, :, 0]
 
-    def theta_from_search(self, u):
-        """Full points ``theta`` for pole-only search points ``u`` (numerator by :meth:`project`)."""
-        k = np.tanh(np.atleast_2d(np.asarray(u, dtype=float)))
+    @staticmethod
+    def reflection_from_search(s):
+        """Reflection coefficients ``k = sin(pi s / 2)`` of search points ``s in [-1, 1]``."""
+        return np.sin(0.5 * np.pi * np.atleast_2d(np.asarray(s, dtype=float)))
+
+    def theta_from_search(self, s):
+        """Full points ``theta`` for pole-only search points ``s`` (numerator by :meth:`project`)."""
+        k = self.reflection_from_search(s)
         return np.concatenate([self.project(k)[0], k], axis=1)
 
-    def search(self, u):
+    def search(self, s):
         """Pole-only objective of the global optimisers: ``J`` with the projected numerator."""
-        return self.project(np.tanh(np.atleast_2d(np.asarray(u, dtype=float))))[1]
+        return self.project(self.reflection_from_search(s))[1]
 
     # -- results -------------------------------------------------------------------------------------
     def filter(self, theta, label=""):
@@ -232,8 +253,10 @@ class FitProblem:
 
     # -- the unconstrained space of the local polish -------------------------------------------------
     def to_free(self, theta):
+        # |k| = 1 (a pole on the margin circle, the search box edge) would give an infinite u; 1 - 1e-6
+        # changes J by nothing visible yet leaves tanh a slope for the polish to move it back inward.
         phi = np.array(theta, dtype=float)
-        phi[self.n :] = np.arctanh(np.clip(phi[self.n :], -1.0 + 1e-15, 1.0 - 1e-15))
+        phi[self.n :] = np.arctanh(np.clip(phi[self.n :], -1.0 + 1e-6, 1.0 - 1e-6))
         return phi
 
     def from_free(self, phi):
@@ -243,10 +266,13 @@ class FitProblem:
 
 
 def polish(problem, theta, *, h=1e-7):
-    """Local refinement of one point: L-BFGS-B in the free space; return ``(theta, J, nfev)``.
+    """Local refinement of one point by BFGS in the free space; return ``(theta, J, nfev)``.
 
-    The gradient is a central difference evaluated as one vectorised batch of ``2 D + 1`` points. The
-    starting point is returned when nothing improves on it.
+    The gradient is a central difference evaluated as one vectorised batch of ``2 D + 1`` points. BFGS,
+    not L-BFGS-B: since scipy 1.15 L-BFGS-B calls BLAS on tiny vectors and with multithreaded OpenBLAS on
+    a busy machine it became 10x slower than the whole objective (scipy issues #22438, #23191). The free
+    space has no bounds, so the numerator is free too. The starting point is returned when nothing
+    improves on it.
     """
     theta = np.asarray(theta, dtype=float)
     eye = h * np.eye(theta.size)
@@ -260,10 +286,10 @@ def polish(problem, theta, *, h=1e-7):
             return np.inf, np.zeros_like(phi)
         return f[0], (f[1 : theta.size + 1] - f[theta.size + 1 :]) / (2 * h)
 
-    bounds = [tuple(b) for b in problem.bounds[: problem.n]] + [(None, None)] * (theta.size - problem.n)
     J0 = float(problem(theta[None, :])[0])
-    res = optimize.minimize(value_and_grad, problem.to_free(theta), jac=True, method="L-BFGS-B",
-                            bounds=bounds, options={"maxiter": 2000, "ftol": 1e-13, "gtol": 1e-10})
+    with np.errstate(all="ignore"):
+        res = optimize.minimize(value_and_grad, problem.to_free(theta), jac=True, method="BFGS",
+                                options={"maxiter": 1000, "gtol": 1e-9})
     cand = problem.from_free(res.x)
     J = float(problem(cand[None, :])[0])
     return (cand, J, nfev + 1) if J < J0 else (theta, J0, nfev + 1)
@@ -284,6 +310,8 @@ class FitResult:
     seed, objective, band, target, nfev, seconds, method, pole_margin, K
         Seed, ``'fast-rate'`` or ``'hold-aware'``, band [Hz], :class:`Target`, objective evaluations,
         wall time [s], optimiser name, pole margin and grid size used.
+    J_search : float
+        Best ``J`` of the global search, before the polish.
     """
 
     filter: MultirateFilter
@@ -298,6 +326,7 @@ class FitResult:
     method: str
     pole_margin: float
     K: int
+    J_search: float
 
     def to_dict(self):
         """JSON-ready description: coefficients, errors, stability and provenance."""
@@ -321,6 +350,7 @@ class FitResult:
             "target": {"kind": self.target.kind, "order": self.target.order, "tau": self.target.tau,
                        "label": self.target.label()},
             "errors_by_objective": {k: v.to_dict() for k, v in self.errors_by_objective.items()},
+            "J_search": self.J_search,
             "nfev": self.nfev,
             "seconds": self.seconds,
         }
@@ -331,8 +361,10 @@ def finish_fit(problem, thetas, *, method, seed, nfev, started):
 
     Shared by GSPO and the reference optimisers, so they differ only in how they find candidates.
     """
+    thetas = np.atleast_2d(thetas)
+    J_search = float(np.min(problem(thetas)))
     best = None
-    for theta in np.atleast_2d(thetas):
+    for theta in thetas:
         theta, J, n_polish = polish(problem, theta)
         nfev += n_polish
         if best is None or J < best[1]:
@@ -344,7 +376,7 @@ def finish_fit(problem, thetas, *, method, seed, nfev, started):
     return FitResult(filter=filt, errors=both[problem.objective_name], errors_by_objective=both,
                      seed=seed, objective=problem.objective_name, band=problem.band, target=problem.target,
                      nfev=nfev, seconds=time.perf_counter() - started, method=method,
-                     pole_margin=problem.pole_margin, K=problem.K)
+                     pole_margin=problem.pole_margin, K=problem.K, J_search=J_search)
 
 
 def fit_multirate(target, band, *, order=1, rate_ratio=2, T=1e-3, seed=0, hold_aware=False, K=K_DEFAULT,
@@ -391,13 +423,15 @@ def fit_multirate(target, band, *, order=1, rate_ratio=2, T=1e-3, seed=0, hold_a
     problem = FitProblem(target, band, order=order, rate_ratio=rate_ratio, T=T, hold_aware=hold_aware,
                          K=K, pole_margin=pole_margin)
     dim = problem.search_bounds.shape[0]
-    options = {**GSPO_DEFAULTS, "swarm": 20 * dim, **gspo_options}
+    options = {**GSPO_DEFAULTS, "swarm": 20 * dim, "max_iter": 150 * dim, **gspo_options}
     line = None
     if progress:
-        line = ProgressLine(f"fit {target.label()} n={problem.n} on {problem.band[0]:g}-{problem.band[1]:g} Hz")
+        band = f"{problem.band[0]:g}-{problem.band[1]:g} Hz"
+        line = ProgressLine(f"fit {target.label()} n={problem.n} on {band}", value="J")
         options["callback"] = line
     res = gspo_minimize(problem.search, problem.search_bounds, seed=seed, **options)
-    result = finish_fit(problem, problem.theta_from_search(res.run_x), method="gspo", seed=seed,
+    method = "gspo" if options["gs_evals"] else "pso"
+    result = finish_fit(problem, problem.theta_from_search(res.run_x), method=method, seed=seed,
                         nfev=res.nfev, started=started)
     if line is not None:
         line.close(f"{line.label}: J = {result.errors.J:.6g} ({res.nit} iterations, {len(res.run_fun)} "
