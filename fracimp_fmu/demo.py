@@ -19,7 +19,7 @@ __all__ = ["run_demo"]
 
 ORCHESTRATION = Path(__file__).resolve().parents[1] / "orchestration"
 # The experiment scripts of orchestration/ (name, extra arguments), each run in its own process.
-EXPERIMENTS = (("step_responses", ()), ("felt_impedance", ()), ("power_assist", ()))
+EXPERIMENTS = (("step_responses", ()), ("felt_impedance", ()), ("power_assist", ()), ("robustness", ("--quick",)))
 
 
 def _say(text):
@@ -93,6 +93,12 @@ def _summary(out, logs, seconds):
         "power_assist": ("Force-sensor-less power assist (Eq. 12)", "`power_assist/power_assist.png`: the "
                          "disturbance observer's estimate of the human force against the true one, assisted "
                          "against unassisted motion, Q-filter order 1 against 1.5."),
+        "robustness": ("Robustness to model error through the FMUs (Fig. 10, Eq. 10)", "`robustness/robustness.png`: "
+                       "the stability boundary along the true/nominal mass axis found by co-simulating the FMUs "
+                       "(a sweep of runs judged from their traces, then bisection), over the small-gain bound "
+                       "of Eq. 10, the continuous boundary and the exact boundary of the sampled loop. Quick "
+                       "mode (a = 5, 10); `python orchestration/robustness.py` runs all four assistance "
+                       "levels and both axes, `--scheduler tcp://HOST:PORT` on a Dask cluster."),
     }
     for name, log in logs.items():
         title, text = sections[name]

@@ -48,3 +48,25 @@ def test_the_orchestration_example_runs_as_written(fmus, tmp_path):
                           timeout=300)
     assert re.search(r"peak deflection \d+\.\d{3} mm under a 1 N, 2 Hz push", proc.stdout), proc.stderr
     assert (tmp_path / "impedance.csv").stat().st_size > 1000 and (tmp_path / "impedance.png").exists()
+
+
+def test_the_demo_command_runs_as_written(tmp_path):
+    """The README's set-up line after the install (which CI has just run in a fresh venv), verbatim, in a
+    directory whose ``.venv`` is this test's environment: every figure it promises, and the summary."""
+    install, demo = blocks("bash")[0].strip().splitlines()[0].rsplit(" && ", 1)
+    assert install.startswith("python3 -m venv .venv") and demo.startswith(".venv/bin/fracimp demo")
+    (tmp_path / ".venv").symlink_to(Path(sys.prefix))
+    proc = subprocess.run(demo, shell=True, cwd=tmp_path, capture_output=True, text=True, timeout=900)
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    section = README[README.index("## Figures the demo makes"):]
+    figures = re.findall(r"`(demo/[\w/]+\.(?:png|md))`", section.split("\n## ")[0])
+    compare = re.findall(r"`(fig\d\.png|table\.md)`", section.split("\n## ")[0])
+    assert len(figures) >= 6 and len(compare) >= 4
+    for name in figures + [f"demo/compare/{c}" for c in compare]:
+        assert (tmp_path / name).stat().st_size > 0, name
+    summary = (tmp_path / "demo" / "summary.md").read_text()
+    for title in ("Fractional integrators", "Fig. 7 through the FMUs", "Felt impedance", "power assist",
+                  "Robustness to model error"):
+        assert title in summary, title
+    assert "(no output" not in summary  # every experiment script reported
+    assert "limit 5 %: passed" in summary  # the quick robustness sweep met its 5 % check

@@ -13,7 +13,8 @@ import tomli_w
 
 from .signals import Signal
 
-__all__ = ["Instance", "Connection", "System", "load_system", "save_system", "split_name"]
+__all__ = ["Instance", "Connection", "System", "load_system", "save_system", "split_name", "system_from_dict",
+           "system_to_dict"]
 
 ALGORITHMS = ("jacobi", "gauss-seidel")
 
@@ -130,16 +131,31 @@ def load_system(path):
     path = Path(path)
     with open(path, "rb") as f:
         doc = tomllib.load(f)
+    return system_from_dict(doc, path.parent, source=path)
+
+
+def save_system(system, path):
+    """Write ``system`` as a TOML file that :func:`load_system` reads back."""
+    path = Path(path)
+    with open(path, "wb") as f:
+        tomli_w.dump(system_to_dict(system, path.parent), f)
+
+
+def system_from_dict(doc, base=".", source="system"):
+    """A :class:`System` from the document a system file holds (a dict, as ``tomllib`` reads it).
+
+    Relative FMU and table paths are relative to ``base``; ``source`` names the document in errors.
+    """
+    base = Path(base)
     unknown = set(doc) - {"experiment", "instances", "connections", "inputs", "record"}
     if unknown:
-        raise ValueError(f"{path}: unknown section(s) {sorted(unknown)}")
-    base = path.parent
+        raise ValueError(f"{source}: unknown section(s) {sorted(unknown)}")
     exp = doc.get("experiment", {})
     instances = []
     for name, spec in doc.get("instances", {}).items():
         missing = {"fmu", "step"} - set(spec)
         if missing:
-            raise ValueError(f"{path}: instance {name!r} lacks {sorted(missing)}")
+            raise ValueError(f"{source}: instance {name!r} lacks {sorted(missing)}")
         fmu = Path(spec["fmu"])
         instances.append(Instance(name, fmu if fmu.is_absolute() else base / fmu, spec["step"],
                                   dict(spec.get("parameters", {}))))
@@ -152,21 +168,31 @@ def load_system(path):
                   resolution=exp.get("resolution", 1e-9))
 
 
-def save_system(system, path):
-    """Write ``system`` as a TOML file that :func:`load_system` reads back."""
-    path = Path(path)
+def system_to_dict(system, base=None):
+    """The document of a system file for ``system`` (inverse of :func:`system_from_dict`).
+
+    FMU and table paths are written relative to ``base``, or absolute when ``base`` is ``None`` (a
+    document that does not depend on the working directory, as a sweep sends to its workers).
+    """
+    def where(p):
+        p = Path(p).resolve()
+        return (p if base is None else Path(os.path.relpath(p, Path(base).resolve()))).as_posix()
+
     exp = {"start_time": system.start_time, "stop_time": system.stop_time,
            "algorithm": system.algorithm, "resolution": system.resolution}
     if system.order:
         exp["order"] = list(system.order)
     doc = {"experiment": exp, "instances": {}}
     for inst in system.instances:
-        fmu = Path(os.path.relpath(Path(inst.fmu).resolve(), path.parent.resolve()))
-        doc["instances"][inst.name] = {"fmu": fmu.as_posix(), "step": inst.step,
+        doc["instances"][inst.name] = {"fmu": where(inst.fmu), "step": inst.step,
                                        "parameters": dict(inst.parameters)}
     doc["connections"] = [{"from": c.source, "to": c.target} for c in system.connections]
-    doc["inputs"] = {k: s.to_value() for k, s in system.inputs.items()}
+    doc["inputs"] = {}
+    for k, s in system.inputs.items():
+        value = s.to_value()
+        if s.kind == "table":
+            value["file"] = where(Path(s.base_dir, s.params["file"]))
+        doc["inputs"][k] = value
     if system.record is not None:
         doc["record"] = {"variables": list(system.record)}
-    with open(path, "wb") as f:
-        tomli_w.dump(doc, f)
+    return doc
