@@ -5,8 +5,9 @@ separately as ``total_s``). The same FMUs and schedule in every master: MotorPla
 Jacobi transfer, a constant 1 N human force, 10 s simulated (100,000 plant steps):
 
 - our master (native kernel) and our master's Python loop;
-- a minimal C master (bench/cmaster.c, compiled with gcc, dlopening the same FMU binaries): the floor
-  of what the FMUs themselves cost;
+- a minimal C master (bench/cmaster.c, compiled with gcc, dlopening the same FMU binaries, run with an
+  empty environment): the floor of what the FMUs themselves cost; and the same on pythonfmu's plain
+  binary (runtime preloaded), which creates and destroys a Python thread state on every call;
 - libcosimpy (OSP libcosim) on the same system exported to OSP XML;
 - memory growth of our master over 1e6 plant steps (RSS sampled between chunks);
 - the masters' own cost: the same schedule on two small C FMUs (tests/cfmu, no Python inside), ours
@@ -85,8 +86,10 @@ def run_child(kind, fmus, stop):
     raise RuntimeError(f"{kind} gave no result (exit {out.returncode}): {out.stderr[-2000:]}")
 
 
-def c_master(fmus, stop, work):
-    """Compile cmaster.c and run it on the unzipped FMUs with the Python runtime preloaded."""
+def c_master(fmus, stop, work, plain=False):
+    """Compile cmaster.c and run it on the unzipped FMUs with an empty environment: the FMUs' native loader
+    starts Python and keeps one thread state per thread. ``plain``: on pythonfmu's own binary instead
+    (``<id>.pythonfmu.so``, with the Python runtime preloaded), which makes a thread state per call."""
     from fmpy import extract, read_model_description
 
     exe = work / "cmaster"
@@ -98,15 +101,16 @@ def c_master(fmus, stop, work):
         fmu = fmus / f"{name}.fmu"
         md = read_model_description(str(fmu))
         d = extract(str(fmu), unzipdir=str(work / name))
-        args += [d, md.coSimulation.modelIdentifier, md.guid]
+        args += [d, md.coSimulation.modelIdentifier + (".pythonfmu" if plain else ""), md.guid]
         vrs[name] = {v.name: v.valueReference for v in md.modelVariables}
     args += [vrs["MotorPlant"]["x"], vrs["MotorPlant"]["F_m"], vrs["MotorPlant"]["F_h"],
              vrs["FractionalImpedance"]["x"], vrs["FractionalImpedance"]["F_m"],
              100_000, 5, round(stop * 1e9)]
-    # A C host has no Python: preload libpython and point it at this interpreter's libraries.
-    libpython = Path(sysconfig.get_config_var("LIBDIR")) / sysconfig.get_config_var("LDLIBRARY")
-    env = dict(os.environ, LD_PRELOAD=str(libpython), PYTHONHOME=sys.base_prefix,
-               PYTHONPATH=os.pathsep.join(p for p in sys.path if p.endswith("site-packages")))
+    env = {}
+    if plain:  # pythonfmu's binary needs the Python runtime preloaded and pointed at this interpreter's libraries
+        libpython = Path(sysconfig.get_config_var("LIBDIR")) / sysconfig.get_config_var("LDLIBRARY")
+        env = dict(LD_PRELOAD=str(libpython), PYTHONHOME=sys.base_prefix,
+                   PYTHONPATH=os.pathsep.join(p for p in sys.path if p.endswith("site-packages")))
     t0 = time.perf_counter()
     out = subprocess.run([str(exe)] + [str(a) for a in args], capture_output=True, text=True, env=env)
     total = time.perf_counter() - t0
@@ -145,6 +149,9 @@ def main(argv=None):
             results[kind] = run_child(kind, fmus, stop)
         print("running C master ...", file=sys.stderr, flush=True)
         results["c_master"] = c_master(fmus, stop, work)
+        print("running C master on pythonfmu's plain binary (a thread state per call) ...", file=sys.stderr,
+              flush=True)
+        results["c_master_plain_pythonfmu"] = c_master(fmus, stop, work, plain=True)
         print(f"memory over {round(mem_stop / 1e-4):.0e} plant steps ...", file=sys.stderr, flush=True)
         results["memory"] = run_child("memory", fmus, mem_stop)
         print("the masters alone, on C FMUs ...", file=sys.stderr, flush=True)
@@ -166,14 +173,14 @@ def main(argv=None):
     }
     results["memory_growth_mb"] = rss[-1][1] - rss[len(rss) // 10][1]
     results["same_x_final"] = {k: results[k]["x_final"] for k in ("ours", "ours-python", "libcosim", "c_master")}
-    per_step = {k: 1e6 * results[k]["wall_s"] / results["plant_steps"] for k in ("ours", "ours-python",
-                                                                                "libcosim", "c_master")}
+    per_step = {k: 1e6 * results[k]["wall_s"] / results["plant_steps"]
+                for k in ("ours", "ours-python", "libcosim", "c_master", "c_master_plain_pythonfmu")}
     results["us_per_plant_step"] = per_step
     args.out.parent.mkdir(parents=True, exist_ok=True)
     args.out.write_text(json.dumps(results, indent=2))
-    print(f"{'master':<14}{'wall [s]':>10}{'us/step':>10}")
+    print(f"{'master':<26}{'wall [s]':>10}{'us/step':>10}")
     for k, v in per_step.items():
-        print(f"{k:<14}{results[k]['wall_s']:>10.3f}{v:>10.2f}")
+        print(f"{k:<26}{results[k]['wall_s']:>10.3f}{v:>10.2f}")
     r = results["ratios"]
     print(f"ours / C master = {r['ours_over_c_master']:.2f} (target <= 2.0); "
           f"libcosim / ours = {r['libcosim_over_ours']:.1f} (target >= 5); "

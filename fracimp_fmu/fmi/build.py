@@ -10,7 +10,8 @@ the entry scripts in ``fmus/``. For each script:
    derived from the bundle hash, pythonfmu's runtime moved inside the bundle (``<bundle>/_pythonfmu``,
    so no FMU provides or uses a process-wide ``pythonfmu`` module), and the filter coefficients the
    default parameters use (``resources/<bundle>.coefficients.json``, also shown by the calculated
-   parameter ``filter_coefficients``).
+   parameter ``filter_coefficients``), and the native loader as the Linux binary, pythonfmu's beside it
+   (:mod:`.loader`: the FMU then also runs in hosts that are not Python programs).
 
 Fits happen here, at build time: the default core is built once, and the integrator fits it used are
 shipped in the bundle's copy of the fit table (:mod:`fracimp_fmu.fractional.cache`), so instantiating the
@@ -33,6 +34,7 @@ from pathlib import Path
 
 from .. import __version__
 from .bundle import PACKAGE_DIR, make_bundle, pythonfmu_runtime_files
+from .loader import binary_entries
 from .model_description import complete_model_description
 from .slave import CoreSlave, filters_json, tick_filters
 
@@ -164,7 +166,8 @@ def _rewrite_archive(raw, dest, slave, guid, vendor, package, coefficients):
             data = src.read(item)
             if item.filename == "modelDescription.xml":
                 data = complete_model_description(data, slave, guid, vendor)
-            dst.writestr(item.filename, data)
+            for name, blob in binary_entries(item.filename, data):  # the native loader (.loader)
+                dst.writestr(name, blob)
         runtime = f"resources/{package}/_pythonfmu/"
         dst.writestr(runtime + "__init__.py",
                      '"""The runtime part of pythonfmu (MIT licence), bundled so that this FMU shares no '

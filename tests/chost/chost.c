@@ -1,0 +1,314 @@
+/* A plain C FMI 2.0 host for the tests (tests/test_fmu_loader.py): it dlopens FMU binaries as any FMI
+ * importer does, with no Python of its own, and formats log messages printf-style as C hosts do.
+ *
+ * usage: chost SCRIPT             run the commands of SCRIPT (one per line, see below)
+ *        chost threads MODE DIR ID GUID VR_IN VR_OUT N
+ *                                 two instances of one FMU stepped N times (h = 0.5 ms) from one thread
+ *                                 (MODE one) or from two threads (MODE two); in both modes the host frees
+ *                                 the instances and dlcloses the FMU before its threads end
+ *
+ * Script commands (numbers as C's strtod/strtol read them; strings in hex):
+ *   load K DIR ID GLOBAL          dlopen DIR/binaries/linux64/ID.so (RTLD_GLOBAL if GLOBAL is 1) as FMU K
+ *   unload K                      dlclose FMU K
+ *   inst I K NAME GUID LOGGING    fmi2Instantiate (co-simulation, resources file://DIR/resources)
+ *   setup I T0 | enter I | exit I | terminate I | reset I | free I
+ *   setr|seti|setb I VR VALUE, sets I VR HEX, getr|geti|getb|gets I VR, step I T H
+ *   deser I HEX                   fmi2DeSerializeFMUstate, then fmi2SetFMUstate with it
+ *   sig                           the dispositions of SIGINT and SIGPIPE
+ *   end                           marks the end of one action
+ * Output lines: "ST status", "VAL value" (strings in hex), "LOG status category-hex message-hex",
+ * "SIG int=... pipe=...", "END"; a final "DONE" after the last command.
+ */
+#define _GNU_SOURCE
+#include <dlfcn.h>
+#include <math.h>
+#include <pthread.h>
+#include <signal.h>
+#include <stdarg.h>
+#include <stdio.h>
+#include <stdlib.h>
+#include <string.h>
+
+typedef void *fmi2Component;
+typedef unsigned int fmi2ValueReference;
+typedef enum { fmi2ModelExchange, fmi2CoSimulation } fmi2Type;
+typedef void (*Logger)(void *, const char *, int, const char *, const char *, ...);
+typedef struct {
+    Logger logger;
+    void *(*allocateMemory)(size_t, size_t);
+    void (*freeMemory)(void *);
+    void (*stepFinished)(void *, int);
+    void *componentEnvironment;
+} Callbacks;
+
+typedef fmi2Component (*InstantiateF)(const char *, fmi2Type, const char *, const char *, const Callbacks *, int, int);
+typedef int (*CallF)(fmi2Component);
+typedef int (*SetupF)(fmi2Component, int, double, double, int, double);
+typedef int (*RealF)(fmi2Component, const fmi2ValueReference *, size_t, double *);
+typedef int (*IntF)(fmi2Component, const fmi2ValueReference *, size_t, int *);
+typedef int (*StrF)(fmi2Component, const fmi2ValueReference *, size_t, const char **);
+typedef int (*StepF)(fmi2Component, double, double, int);
+typedef int (*DeserF)(fmi2Component, const char *, size_t, void **);
+typedef int (*StateF)(fmi2Component, void *);
+typedef int (*FreeStateF)(fmi2Component, void **);
+typedef void (*FreeF)(fmi2Component);
+
+typedef struct {
+    void *lib;
+    char dir[4096];
+    InstantiateF instantiate;
+    SetupF setup;
+    CallF enter, exit_, terminate, reset;
+    RealF getr, setr;
+    IntF geti, seti, getb, setb;
+    StrF gets, sets;
+    StepF step;
+    DeserF deser;
+    StateF setstate;
+    FreeStateF freestate;
+    FreeF free_;
+} Fmu;
+
+static Fmu fmus[8];
+static fmi2Component inst[1024];
+static int inst_fmu[1024];
+
+static void put_hex(const char *s) {
+    if (!*s) { fputs("-", stdout); return; }
+    for (; *s; s++) printf("%02x", (unsigned char)*s);
+}
+
+static void from_hex(const char *h, char *out, size_t n) {
+    size_t j = 0;
+    if (strcmp(h, "-") != 0)
+        for (; h[0] && h[1] && j + 1 < n; h += 2) { unsigned v; sscanf(h, "%2x", &v); out[j++] = (char)v; }
+    out[j] = '\0';
+}
+
+static void logger(void *env, const char *name, int status, const char *category, const char *message, ...) {
+    (void)env; (void)name;
+    char text[16384];
+    va_list ap;
+    va_start(ap, message);
+    vsnprintf(text, sizeof text, message, ap); /* as C hosts do: the message is a printf format */
+    va_end(ap);
+    printf("LOG %d ", status);
+    put_hex(category ? category : "");
+    putchar(' ');
+    put_hex(text);
+    putchar('\n');
+}
+
+static Callbacks callbacks = {logger, calloc, free, NULL, NULL};
+
+static void *sym(void *lib, const char *name) {
+    void *p = dlsym(lib, name);
+    if (!p) { fprintf(stderr, "missing %s: %s\n", name, dlerror()); exit(2); }
+    return p;
+}
+
+static void load(Fmu *f, const char *dir, const char *id, int global) {
+    char path[8192];
+    snprintf(path, sizeof path, "%s/binaries/linux64/%s.so", dir, id);
+    snprintf(f->dir, sizeof f->dir, "%s", dir);
+    f->lib = dlopen(path, RTLD_NOW | (global ? RTLD_GLOBAL : RTLD_LOCAL));
+    if (!f->lib) { fprintf(stderr, "dlopen %s: %s\n", path, dlerror()); exit(2); }
+    f->instantiate = (InstantiateF)sym(f->lib, "fmi2Instantiate");
+    f->setup = (SetupF)sym(f->lib, "fmi2SetupExperiment");
+    f->enter = (CallF)sym(f->lib, "fmi2EnterInitializationMode");
+    f->exit_ = (CallF)sym(f->lib, "fmi2ExitInitializationMode");
+    f->terminate = (CallF)sym(f->lib, "fmi2Terminate");
+    f->reset = (CallF)sym(f->lib, "fmi2Reset");
+    f->getr = (RealF)sym(f->lib, "fmi2GetReal");
+    f->setr = (RealF)sym(f->lib, "fmi2SetReal");
+    f->geti = (IntF)sym(f->lib, "fmi2GetInteger");
+    f->seti = (IntF)sym(f->lib, "fmi2SetInteger");
+    f->getb = (IntF)sym(f->lib, "fmi2GetBoolean");
+    f->setb = (IntF)sym(f->lib, "fmi2SetBoolean");
+    f->gets = (StrF)sym(f->lib, "fmi2GetString");
+    f->sets = (StrF)sym(f->lib, "fmi2SetString");
+    f->step = (StepF)sym(f->lib, "fmi2DoStep");
+    f->deser = (DeserF)sym(f->lib, "fmi2DeSerializeFMUstate");
+    f->setstate = (StateF)sym(f->lib, "fmi2SetFMUstate");
+    f->freestate = (FreeStateF)sym(f->lib, "fmi2FreeFMUstate");
+    f->free_ = (FreeF)sym(f->lib, "fmi2FreeInstance");
+}
+
+static fmi2Component instantiate(Fmu *f, const char *name, const char *guid, int logging) {
+    char uri[8300];
+    snprintf(uri, sizeof uri, "file://%s/resources", f->dir);
+    return f->instantiate(name, fmi2CoSimulation, guid, uri, &callbacks, 0, logging);
+}
+
+static const char *disposition(int sig) {
+    struct sigaction sa;
+    sigaction(sig, NULL, &sa);
+    return sa.sa_handler == SIG_DFL ? "default" : sa.sa_handler == SIG_IGN ? "ignore" : "handler";
+}
+
+static int script(const char *file) {
+    FILE *in = fopen(file, "r");
+    if (!in) { perror(file); return 2; }
+    static char line[1 << 20];
+    char a[1 << 19], b[4096], c[4096];
+    while (fgets(line, sizeof line, in)) {
+        char op[32];
+        int i = 0, k = 0, flag = 0;
+        unsigned vr = 0;
+        double x = 0, y = 0;
+        if (sscanf(line, "%31s", op) != 1) continue;
+        fmi2Component *ci = NULL;
+        Fmu *f = NULL;
+        if (strcmp(op, "load") && strcmp(op, "unload") && strcmp(op, "sig") && strcmp(op, "end")) {
+            sscanf(line, "%*s %d", &i);
+            ci = &inst[i];
+            f = &fmus[inst_fmu[i]];
+        }
+        if (!strcmp(op, "load")) {
+            sscanf(line, "%*s %d %4095s %4095s %d", &k, b, c, &flag);
+            load(&fmus[k], b, c, flag);
+        } else if (!strcmp(op, "unload")) {
+            sscanf(line, "%*s %d", &k);
+            dlclose(fmus[k].lib);
+        } else if (!strcmp(op, "inst")) {
+            sscanf(line, "%*s %d %d %4095s %4095s %d", &i, &k, a, b, &flag);
+            char name[4096];
+            from_hex(a, name, sizeof name);
+            inst_fmu[i] = k;
+            inst[i] = instantiate(&fmus[k], name, b, flag);
+            printf("ST %d\n", inst[i] ? 0 : 4);
+        } else if (!strcmp(op, "setup")) {
+            sscanf(line, "%*s %*d %lf", &x);
+            printf("ST %d\n", f->setup(*ci, 0, 0.0, x, 0, 0.0));
+        } else if (!strcmp(op, "enter")) printf("ST %d\n", f->enter(*ci));
+        else if (!strcmp(op, "exit")) printf("ST %d\n", f->exit_(*ci));
+        else if (!strcmp(op, "terminate")) printf("ST %d\n", f->terminate(*ci));
+        else if (!strcmp(op, "reset")) printf("ST %d\n", f->reset(*ci));
+        else if (!strcmp(op, "free")) f->free_(*ci);
+        else if (!strcmp(op, "setr")) {
+            sscanf(line, "%*s %*d %u %4095s", &vr, b);
+            x = strtod(b, NULL);
+            printf("ST %d\n", f->setr(*ci, &vr, 1, &x));
+        } else if (!strcmp(op, "seti") || !strcmp(op, "setb")) {
+            sscanf(line, "%*s %*d %u %d", &vr, &k);
+            printf("ST %d\n", (op[3] == 'i' ? f->seti : f->setb)(*ci, &vr, 1, &k));
+        } else if (!strcmp(op, "sets")) {
+            sscanf(line, "%*s %*d %u %4095s", &vr, b);
+            char text[4096];
+            from_hex(b, text, sizeof text);
+            const char *p = text;
+            printf("ST %d\n", f->sets(*ci, &vr, 1, &p));
+        } else if (!strcmp(op, "getr")) {
+            sscanf(line, "%*s %*d %u", &vr);
+            int s = f->getr(*ci, &vr, 1, &x);
+            printf("ST %d\nVAL %.17g\n", s, x);
+        } else if (!strcmp(op, "geti") || !strcmp(op, "getb")) {
+            sscanf(line, "%*s %*d %u", &vr);
+            int s = (op[3] == 'i' ? f->geti : f->getb)(*ci, &vr, 1, &k);
+            printf("ST %d\nVAL %d\n", s, k);
+        } else if (!strcmp(op, "gets")) {
+            sscanf(line, "%*s %*d %u", &vr);
+            const char *p = NULL;
+            int s = f->gets(*ci, &vr, 1, &p);
+            printf("ST %d\nVAL ", s);
+            put_hex(p && s <= 1 ? p : "");
+            putchar('\n');
+        } else if (!strcmp(op, "step")) {
+            sscanf(line, "%*s %*d %lf %lf", &x, &y);
+            printf("ST %d\n", f->step(*ci, x, y, 1));
+        } else if (!strcmp(op, "deser")) {
+            sscanf(line, "%*s %*d %524287s", a);
+            static char bytes[1 << 18];
+            size_t n = strlen(a) / 2;
+            for (size_t j = 0; j < n && j < sizeof bytes; j++) { unsigned v; sscanf(a + 2 * j, "%2x", &v); bytes[j] = (char)v; }
+            void *state = NULL;
+            int s = f->deser(*ci, bytes, n, &state);
+            if (s == 0) {
+                s = f->setstate(*ci, state);
+                f->freestate(*ci, &state);
+            }
+            printf("ST %d\n", s);
+        } else if (!strcmp(op, "sig")) {
+            printf("SIG int=%s pipe=%s\n", disposition(SIGINT), disposition(SIGPIPE));
+        } else if (!strcmp(op, "end")) {
+            printf("END\n");
+        } else {
+            fprintf(stderr, "unknown command %s\n", op);
+            return 2;
+        }
+        fflush(stdout);
+    }
+    fclose(in);
+    printf("DONE\n");
+    fflush(stdout);
+    return 0;
+}
+
+/* ---- two instances, one or two threads ---- */
+
+typedef struct {
+    int k, n, status;
+    fmi2ValueReference vr_in, vr_out;
+    double *out;
+} Job;
+
+static Fmu tf;
+static fmi2Component tc[2];
+static pthread_barrier_t stepped, freed;
+
+static void step_one(Job *j, int step) {
+    double t = step * 5e-4, u = 1e-3 * (j->k + 1) * sin(40.0 * t) + 2e-4 * j->k;
+    int s = tf.setr(tc[j->k], &j->vr_in, 1, &u);
+    s |= tf.step(tc[j->k], t, 5e-4, 1);
+    s |= tf.getr(tc[j->k], &j->vr_out, 1, &j->out[step]);
+    j->status |= s;
+}
+
+static void *worker(void *arg) {
+    Job *j = arg;
+    for (int step = 0; step < j->n; step++) step_one(j, step);
+    pthread_barrier_wait(&stepped);
+    pthread_barrier_wait(&freed); /* the host has freed the instances and dlclosed the FMU */
+    return NULL;
+}
+
+static int threads(int argc, char **argv) {
+    if (argc != 9) { fprintf(stderr, "usage: chost threads MODE DIR ID GUID VR_IN VR_OUT N\n"); return 2; }
+    int two = !strcmp(argv[2], "two"), n = atoi(argv[8]);
+    load(&tf, argv[3], argv[4], 0);
+    Job jobs[2];
+    for (int k = 0; k < 2; k++) {
+        char name[32];
+        snprintf(name, sizeof name, "instance%d", k);
+        tc[k] = instantiate(&tf, name, argv[5], 1);
+        if (!tc[k]) { fprintf(stderr, "instantiate failed\n"); return 3; }
+        int s = tf.setup(tc[k], 0, 0.0, 0.0, 0, 0.0) | tf.enter(tc[k]) | tf.exit_(tc[k]);
+        jobs[k] = (Job){k, n, s, (fmi2ValueReference)atoi(argv[6]), (fmi2ValueReference)atoi(argv[7]),
+                        calloc(n, sizeof(double))};
+    }
+    pthread_t th[2];
+    pthread_barrier_init(&stepped, NULL, two ? 3 : 1);
+    pthread_barrier_init(&freed, NULL, two ? 3 : 1);
+    if (two) {
+        for (int k = 0; k < 2; k++) pthread_create(&th[k], NULL, worker, &jobs[k]);
+    } else {
+        for (int step = 0; step < n; step++) for (int k = 0; k < 2; k++) step_one(&jobs[k], step);
+    }
+    pthread_barrier_wait(&stepped);
+    for (int k = 0; k < 2; k++) { tf.terminate(tc[k]); tf.free_(tc[k]); }
+    dlclose(tf.lib);
+    pthread_barrier_wait(&freed);
+    if (two) for (int k = 0; k < 2; k++) pthread_join(th[k], NULL);
+    for (int k = 0; k < 2; k++) {
+        printf("STATUS %d %d\n", k, jobs[k].status);
+        for (int step = 0; step < n; step++) printf("OUT %d %d %.17g\n", k, step, jobs[k].out[step]);
+    }
+    printf("DONE\n");
+    return 0;
+}
+
+int main(int argc, char **argv) {
+    if (argc >= 2 && !strcmp(argv[1], "threads")) return threads(argc, argv);
+    if (argc != 2) { fprintf(stderr, "usage: see tests/chost/chost.c\n"); return 2; }
+    return script(argv[1]);
+}
