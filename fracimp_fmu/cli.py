@@ -109,6 +109,20 @@ def _demo(args):
     return 0
 
 
+def _check_arguments(p):
+    from .check.command import add_arguments
+
+    add_arguments(p)
+
+
+@command("check", "compliance checks of FMI 2.0 co-simulation FMUs; exit status 1 if any check failed",
+         _check_arguments)
+def _check(args):
+    from .check.command import run
+
+    return run(args)
+
+
 # Library messages start with the Python name of the bad value ("r = 2.5 ..."); name the CLI option instead.
 _FIT_OPTIONS = {"r": "--order", "q": "--order", "tau": "--tau", "order": "--n", "rate_ratio": "--rate-ratio",
                 "T": "--T", "band": "--band"}

@@ -31,6 +31,7 @@ output (DESIGN.md §7; see tests/fmu_cases/harness.py).
 import pytest
 
 from fmu_cases import reference as ref
+from fracimp_fmu.check.cases import call_order_cases, input_cases
 from fracimp_fmu.fmi.state import to_bytes
 
 PRODUCT = ("FractionalImpedance", "DobPowerAssist", "MotorPlant")
@@ -89,17 +90,15 @@ def bad_input_set():
 
     for fmu in PRODUCT:
         h = 5e-4
-        for var in _inputs(fmu):
-            for bad in (NAN, INF, -INF):
-                def check(acts, var=var, bad=bad):
-                    init, set_bad, step_bad, set_good, step_good = acts
-                    assert set_bad["status"] == "OK" and step_bad["status"] == "Discard"
-                    [msg] = [m["message"] for m in step_bad["log"]]
-                    assert f"input {var} = {bad!r}" in msg and "(-inf, inf)" in msg and "not taken" in msg
-                    assert step_good["status"] == "OK" and step_good["log"] == []  # the state was not touched
-                add(f"{fmu}: input {var} = {bad!r}", fmu,
-                    [["init", {}], ["set", {var: bad}], ["step", 0.0, h], ["set", {var: 0.001}], ["step", 0.0, h]],
-                    check)
+        # the sequences ``fracimp check`` runs on any FMU (fracimp_fmu.check.cases), judged by our messages
+        for var, bad, actions, _ in input_cases(_good_inputs(fmu), 0.0, h):
+            def check(acts, var=var, bad=bad):
+                init, set_bad, step_bad, set_good, step_good = acts
+                assert set_bad["status"] == "OK" and step_bad["status"] == "Discard"
+                [msg] = [m["message"] for m in step_bad["log"]]
+                assert f"input {var} = {bad!r}" in msg and "(-inf, inf)" in msg and "not taken" in msg
+                assert step_good["status"] == "OK" and step_good["log"] == []  # the state was not touched
+            add(f"{fmu}: input {var} = {bad!r}", fmu, actions, check)
         for params, fragments in BAD_PARAMETERS[fmu]:
             def check(acts, fragments=fragments):
                 init, step, step2 = acts
@@ -113,44 +112,45 @@ def bad_input_set():
                 assert step["status"] == step2["status"] == "Discard"
             add(f"{fmu}: parameters {params}", fmu, [["init", params], ["step", 0.0, h], ["step", 0.0, h]], check)
 
+        # FMI-generic call sequences from fracimp_fmu.check.cases too; the others are about our FMUs
+        seq = {key: actions for key, _, _, actions, _ in call_order_cases(
+            0.0, h, output=ref.core_class(fmu).OUTPUTS[0].name, unknown_vr=999, not_integer_vr=0, serializable=True)}
         order_cases = [
-            ("doStep before initialization", [["step", 0.0, h]],
+            ("doStep before initialization", seq["step-before-init"],
              lambda a: _discard(a[0], "called in instantiated; it is allowed only in step mode")),
-            ("doStep in initialization mode", [["setup", 0.0], ["enter"], ["step", 0.0, h]],
+            ("doStep in initialization mode", seq["step-in-init"],
              lambda a: _discard(a[2], "called in initialization mode")),
-            ("exit without enter", [["setup", 0.0], ["exit"], ["step", 0.0, h]],
+            ("exit without enter", seq["exit-without-enter"],
              lambda a: (_logged(a[1], "fmi2ExitInitializationMode called in instantiated"),
                         _discard(a[2], "called in instantiated"),
                         _discard(a[2], "earlier error: fmi2ExitInitializationMode called in instantiated"))),
-            ("enter twice", [["setup", 0.0], ["enter"], ["enter"], ["exit"], ["step", 0.0, h]],
+            ("enter twice", seq["enter-twice"],
              lambda a: (_logged(a[2], "fmi2EnterInitializationMode called in initialization mode"),
                         _discard(a[4], "earlier error"))),
             ("fixed parameter after initialization",
              [["init", {}], ["set", {_a_parameter(fmu): 0.25}], ["get", _a_parameter(fmu)], ["step", 0.0, h]],
              lambda a, p=_a_parameter(fmu), f=fmu: (_logged(a[1], f"parameter {p} is fixed"),
                                                     _unchanged(a[2], f, p), _discard(a[3], "is fixed"))),
-            ("output set", [["init", {}], ["set", {ref.core_class(fmu).OUTPUTS[0].name: 1.0}], ["step", 0.0, h]],
+            ("output set", seq["output-set"],
              lambda a: (_logged(a[1], "cannot be set"), _discard(a[2], "cannot be set"))),
-            ("doStep after terminate", [["init", {}], ["step", 0.0, h], ["terminate"], ["step", h, h]],
+            ("doStep after terminate", seq["step-after-terminate"],
              lambda a: _discard(a[3], "called in terminated")),
-            ("gap in time", [["init", {}], ["step", 0.0, h], ["step", 3 * h, h], ["step", h, h]],
+            ("gap in time", seq["gap"],
              lambda a: (_discard(a[2], "must start where the last one ended, at t = 0.0005 s"),
                         _ok(a[3]))),
-            ("overlap in time", [["init", {}], ["step", 0.0, h], ["step", 0.5 * h, h], ["step", h, h]],
+            ("overlap in time", seq["overlap"],
              lambda a: (_discard(a[2], "must start where the last one ended"), _ok(a[3]))),
-            ("negative step size", [["init", {}], ["step", 0.0, -h], ["step", 0.0, h]],
+            ("negative step size", seq["negative-step"],
              lambda a: (_discard(a[1], "step size finite and >= 0"), _ok(a[2]))),
-            ("NaN step size", [["init", {}], ["step", 0.0, NAN], ["step", 0.0, h]],
+            ("NaN step size", seq["nan-step"],
              lambda a: (_discard(a[1], "step size finite and >= 0"), _ok(a[2]))),
-            ("unknown value references", [["init", {}], ["get_vr", "Real", 999], ["set_vr", "Real", 999, 1.0],
-                                          ["step", 0.0, h]],
+            ("unknown value references", seq["unknown-vr"],
              lambda a: (_logged(a[1], "value reference 999 is not a variable of type Real"), _nan(a[1]),
                         _logged(a[2], "value reference 999"), _discard(a[3], "earlier error"))),
-            ("wrong type", [["init", {}], ["set_vr", "Integer", 0, 3], ["step", 0.0, h]],
+            ("wrong type", seq["wrong-type"],
              lambda a: (_logged(a[1], "value reference 0 is not a variable of type Integer"),
                         _discard(a[2], "earlier"))),
-            ("garbage state", [["init", {}], ["step", 0.0, h], ["set_state_bytes", b"%s%n garbage".hex()],
-                               ["step", h, h], ["reset"], ["init", {}], ["step", 0.0, h]],
+            ("garbage state", seq["garbage-state"],
              lambda a: (_logged(a[2], "not a fracimp-fmu FMU state"), _discard(a[3], "FMU state was not changed"),
                         _ok(a[6]))),
             ("state of another model", [["init", {}], ["set_state_bytes", _foreign_state()], ["step", 0.0, h]],

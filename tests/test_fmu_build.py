@@ -215,10 +215,16 @@ def test_fracimp_build_command(tmp_path):
     fracimp = shutil.which("fracimp", path=str(Path(sys.executable).parent)) or "fracimp"
     proc = subprocess.run([fracimp, "build", "--out", str(tmp_path)], capture_output=True, text=True, timeout=600)
     assert proc.returncode == 0, proc.stdout + proc.stderr
-    assert sorted(p.name for p in tmp_path.iterdir()) == sorted(f"{n}.fmu" for n in PRODUCT)
+    assert sorted(p.name for p in tmp_path.iterdir()) == sorted([f"{n}.fmu" for n in PRODUCT] + ["cross-check"])
     for name in PRODUCT:
         assert f"built {tmp_path / name}.fmu" in proc.stdout
         assert validate_fmu(str(tmp_path / f"{name}.fmu")) == []
+        # the FMI Cross-Check artefacts (fracimp_fmu.fmi.crosscheck; compared in tests/test_check.py)
+        [folder] = (tmp_path / "cross-check").rglob(name)
+        assert folder.relative_to(tmp_path).parts[:6] == ("cross-check", "fmus", "2.0", "cs", "linux64", "fracimp-fmu")
+        assert {p.name for p in folder.iterdir()} == {f"{name}.fmu", f"{name}_in.csv", f"{name}_ref.csv",
+                                                      f"{name}_ref.opt", "ReadMe.txt"}
+        assert (folder / f"{name}.fmu").read_bytes() == (tmp_path / f"{name}.fmu").read_bytes()
     bad = subprocess.run([fracimp, "build", "--out", str(tmp_path), "Nope"], capture_output=True, text=True,
                          timeout=120)
     assert bad.returncode == 2 and "unknown FMU Nope" in bad.stderr

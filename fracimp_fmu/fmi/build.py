@@ -209,6 +209,12 @@ def build_fmus(out_dir=DEFAULT_OUT, names=FMU_NAMES, scripts_dir=SCRIPTS_DIR, pr
         paths.append(build_fmu(script, out_dir))
         if progress:
             progress(f"built {paths[-1]} in {time.perf_counter() - t:.1f} s")
+    # FMI Cross-Check artefacts (reference results of the library cores): see .crosscheck
+    from .crosscheck import write_crosscheck
+
+    for folder in write_crosscheck(paths, out_dir, scripts_dir):
+        if progress:
+            progress(f"wrote cross-check files {folder}")
     return paths
 
 

@@ -1,135 +1,19 @@
-"""Child-process side of the FMU tests: load FMUs with fmpy, capture their log, print one result line.
+"""Child-process side of the FMU tests: the library's FMI host, :mod:`fracimp_fmu.check.host`.
 
 Every test that loads one of our FMUs runs a script of this folder in a subprocess (tests/conftest.py,
-``run_case``): pythonfmu 0.7.0 has an exit-time use-after-free, so a process that loaded our FMUs can
-abort with ``free(): corrupted unsorted chunks`` *after* correct output. The child prints its result as
-one JSON line tagged :data:`RESULT_TAG` with ``"complete": true``; the parent judges that line and ignores
-the exit code only when the line is complete. As DESIGN.md §7 suggests, :func:`load` also registers the
-library's ``finalizePythonInterpreter`` in an ``atexit`` hook (after loading), which avoids the abort.
-
-The logger callback goes through fmpy's native proxy, so messages are formatted printf-style as a C host
-would do it: a raw ``%`` in a message would show up garbled (or crash) here.
+``run_case``) and judges its tagged JSON result line, not its exit code (pythonfmu 0.7.0 can abort at
+process exit after correct output, DESIGN.md §7). The host lives once, in the library; it is loaded here
+by path, not imported as ``fracimp_fmu.check.host``, because ``case_numpy_only.py`` runs in a child that
+must not import the package (the host itself needs only the standard library and fmpy).
 """
 
-import atexit
-import ctypes
-import json
-import sys
+import importlib.util
 from pathlib import Path
 
-from fmpy import extract, read_model_description
-from fmpy.fmi1 import FMICallException, calloc, free
-from fmpy.fmi2 import (FMU2Slave, fmi2CallbackAllocateMemoryTYPE, fmi2CallbackFreeMemoryTYPE,
-                       fmi2CallbackFunctions, fmi2CallbackLoggerTYPE)
-from fmpy.logging import addLoggerProxy
+_HOST = Path(__file__).resolve().parents[2] / "fracimp_fmu" / "check" / "host.py"
+_spec = importlib.util.spec_from_file_location("_fracimp_test_host", _HOST)
+_host = importlib.util.module_from_spec(_spec)
+_spec.loader.exec_module(_host)
 
-RESULT_TAG = "FRACIMP-RESULT "
-STATUS = ("OK", "Warning", "Discard", "Error", "Fatal", "Pending")
-_libraries = []
-
-
-def args():
-    """The JSON argument of the case (``sys.argv[1]``)."""
-    return json.loads(sys.argv[1]) if len(sys.argv) > 1 else {}
-
-
-def emit(result):
-    """Print the result line (exactly representable floats, NaN allowed) and flush."""
-    print(RESULT_TAG + json.dumps({**result, "complete": True}), flush=True)
-
-
-class Log:
-    """Log messages of all instances, formatted printf-style by fmpy's native proxy."""
-
-    def __init__(self):
-        self.messages = []
-        self.callbacks = fmi2CallbackFunctions()
-        self.callbacks.logger = fmi2CallbackLoggerTYPE(self._log)
-        self.callbacks.allocateMemory = fmi2CallbackAllocateMemoryTYPE(calloc)
-        self.callbacks.freeMemory = fmi2CallbackFreeMemoryTYPE(free)
-        addLoggerProxy(ctypes.byref(self.callbacks))
-
-    def _log(self, env, instance, status, category, message):
-        self.messages.append({"instance": (instance or b"").decode("utf-8", "replace"), "status": STATUS[status],
-                              "category": (category or b"").decode("utf-8", "replace"),
-                              "message": (message or b"").decode("utf-8", "replace")})
-
-    def take(self):
-        out, self.messages = self.messages, []
-        return out
-
-
-def load(fmu, unzipdir=None):
-    """Model description and extraction folder of an FMU; registers the exit-time finalisation."""
-    md = read_model_description(fmu)
-    unzipdir = extract(fmu, unzipdir=unzipdir) if unzipdir is None or not Path(unzipdir).exists() else unzipdir
-    lib = Path(unzipdir) / "binaries" / "linux64" / f"{md.coSimulation.modelIdentifier}.so"
-    handle = ctypes.CDLL(str(lib))  # keeps the library mapped; fmpy's dlclose cannot unload it
-    _libraries.append(handle)
-    atexit.register(handle.finalizePythonInterpreter)
-    return md, unzipdir
-
-
-class Instance:
-    """One FMU instance driven call by call; every call returns its fmi2Status (no exceptions)."""
-
-    def __init__(self, md, unzipdir, name, log, logging_on=True):
-        self.md, self.name, self.log = md, name, log
-        self.vars = {v.name: v for v in md.modelVariables}
-        self.fmu = FMU2Slave(guid=md.guid, unzipDirectory=unzipdir,
-                             modelIdentifier=md.coSimulation.modelIdentifier, instanceName=name)
-        self.fmu.instantiate(callbacks=log.callbacks, loggingOn=logging_on)
-        self.fatal = False
-
-    def call(self, method, *a, **kw):
-        """Run ``fmu.<method>``; returns ``(status, value)``. Refuses to call after fmi2Fatal."""
-        if self.fatal:
-            raise RuntimeError(f"{self.name}: never call an instance again after fmi2Fatal")
-        try:
-            return 0, getattr(self.fmu, method)(*a, **kw)
-        except FMICallException as e:
-            self.fatal = self.fatal or e.status == 4
-            return e.status, None
-
-    def vr(self, name):
-        return self.vars[name].valueReference
-
-    def set(self, **values):
-        """Set variables by name (type from the model description); returns the worst status."""
-        worst = 0
-        for name, value in values.items():
-            kind = self.vars[name].type
-            method = {"Real": "setReal", "Integer": "setInteger", "Boolean": "setBoolean",
-                      "String": "setString"}[kind]
-            status, _ = self.call(method, [self.vr(name)], [value])
-            worst = max(worst, status)
-        return worst
-
-    def get(self, *names):
-        """Values by name (Reals as floats); raises if a get fails."""
-        out = []
-        for name in names:
-            kind = self.vars[name].type
-            method = {"Real": "getReal", "Integer": "getInteger", "Boolean": "getBoolean",
-                      "String": "getString"}[kind]
-            status, value = self.call(method, [self.vr(name)])
-            if status:
-                raise RuntimeError(f"{method}({name}) returned {STATUS[status]}")
-            out.append(value[0].decode() if kind == "String" else value[0])
-        return out
-
-    def initialize(self, start_time=0.0, **params):
-        """setupExperiment, enterInitializationMode, parameters, exitInitializationMode: the statuses."""
-        statuses = {"setup": self.call("setupExperiment", startTime=start_time)[0],
-                    "enter": self.call("enterInitializationMode")[0]}
-        statuses["set"] = self.set(**params) if params else 0
-        statuses["exit"] = self.call("exitInitializationMode")[0]
-        return statuses
-
-    def step(self, t, h):
-        return self.call("doStep", currentCommunicationPoint=t, communicationStepSize=h)[0]
-
-    def free(self):
-        """Free the instance (never one that returned fmi2Fatal: pythonfmu released it already)."""
-        if not self.fatal:
-            self.fmu.freeInstance()
+RESULT_TAG, STATUS = _host.RESULT_TAG, _host.STATUS
+Instance, Log, args, emit, load = _host.Instance, _host.Log, _host.args, _host.emit, _host.load

@@ -1,0 +1,233 @@
+"""The dynamic cases of ``fracimp check``, generated from an FMU's modelDescription (parent side).
+
+A case is a JSON-able dict ``{"rule", "subject", "kind", ...}`` that the probe child
+(:mod:`.dynamic`) runs on fresh instances. Cases come in groups; each group runs in its own child process
+(:func:`groups`). The bad-input and out-of-order cases are FMI call sequences (:mod:`.actions`) whose
+offending call (``"offending"``: the index of the first bad action) must be refused: an error status
+(fmi2Error or fmi2Discard, at that call or a later one of the sequence) with a log message.
+"""
+
+import math
+import xml.etree.ElementTree as ET
+
+from .static import allowed_range
+
+__all__ = ["FmuFacts", "bad_input_cases", "input_cases", "call_order_cases", "groups", "is_ours", "out_of_order_cases"]
+
+
+class FmuFacts:
+    """What the cases need from a parsed ``modelDescription.xml`` (``root``)."""
+
+    def __init__(self, root):
+        self.root = root
+        cs = root.find("CoSimulation")
+        self.flags = {k: v == "true" for k, v in cs.attrib.items() if v in ("true", "false")}
+        de = root.find("DefaultExperiment")
+        de = de.attrib if de is not None else {}
+        self.t0 = float(de.get("startTime", 0.0))
+        stop = float(de.get("stopTime", self.t0 + 1.0))
+        self.h = float(de["stepSize"]) if "stepSize" in de else max((stop - self.t0) / 500, 1e-6)
+        self.variables = []
+        for i, sv in enumerate(root.findall("ModelVariables/ScalarVariable")):
+            typed = sv[0] if len(sv) else ET.Element("Real")
+            self.variables.append({"index": i + 1, "name": sv.get("name"), "vr": int(sv.get("valueReference")),
+                                   "causality": sv.get("causality", "local"),
+                                   "variability": sv.get("variability", "continuous"), "type": typed.tag,
+                                   "start": typed.get("start"), "typed": dict(typed.attrib),
+                                   "description": sv.get("description", "")})
+
+    def by(self, causality, types=("Real",)):
+        return [v for v in self.variables if v["causality"] == causality and v["type"] in types]
+
+    def start(self, name):
+        v = next(v for v in self.variables if v["name"] == name)
+        return None if v["start"] is None else (int(v["start"]) if v["type"] == "Integer" else float(v["start"]))
+
+
+def is_ours(root):
+    """True for an FMU this package built (``VendorAnnotations/Tool[@name='fracimp-fmu']``)."""
+    return root.find("VendorAnnotations/Tool[@name='fracimp-fmu']") is not None
+
+
+def _outside(var):
+    """Out-of-range values of a parameter (with their description), from :func:`allowed_range`."""
+    bounds = allowed_range(var["typed"], var["description"])
+    if bounds is None:
+        return []
+    lo, lo_closed, hi, hi_closed = bounds
+    integer = var["type"] == "Integer"
+    values = []
+    if lo is not None:
+        v, why = (lo - max(1.0, abs(lo)), "below the lower bound") if lo_closed else (lo, "the excluded lower bound")
+        values.append((int(math.floor(v)) if integer else v, f"{why} {lo:g}"))
+    if hi is not None:
+        v, why = (hi + max(1.0, abs(hi)), "above the upper bound") if hi_closed else (hi, "the excluded upper bound")
+        values.append((int(math.ceil(v)) if integer else v, f"{why} {hi:g}"))
+    if not integer:
+        values.append((math.nan, "NaN"))
+    return values
+
+
+def _refusal(rule, subject, label, actions, offending):
+    return {"rule": rule, "subject": subject, "kind": "refuse", "label": label, "actions": actions,
+            "offending": offending}
+
+
+def input_cases(inputs, t0, h):
+    """Non-finite values of Real inputs: ``[(name, bad value, actions, offending)]`` for ``inputs``
+    (``{name: a good value}``): initialise, set the bad value, step (must be refused), set the good value
+    and step again (where the FMU may recover)."""
+    return [(name, bad, [["init", {}], ["set", {name: bad}], ["step", t0, h], ["set", {name: good}],
+                         ["step", t0, h]], 1)
+            for name, good in inputs.items() for bad in (math.nan, math.inf, -math.inf)]
+
+
+def bad_input_cases(facts):
+    """Non-finite values on every Real input (:func:`input_cases`); out-of-range values (and NaN) of
+    every parameter with a known range (FMI ``min``/``max``, or our ``allowed:`` note)."""
+    t0, h = facts.t0, facts.h
+    good = {v["name"]: float(v["start"]) if v["start"] is not None else 0.0 for v in facts.by("input")}
+    cases = [_refusal("dynamic.bad-input", name, f"input {name} = {bad!r}", actions, off)
+             for name, bad, actions, off in input_cases(good, t0, h)]
+    for v in facts.by("parameter", ("Real", "Integer")):
+        for value, why in _outside(v):
+            cases.append(_refusal("dynamic.bad-input", v["name"], f"parameter {v['name']} = {value!r} ({why})",
+                                  [["init", {v["name"]: value}], ["step", t0, h], ["step", t0, h]], 0))
+    return cases
+
+
+GARBAGE_STATE = b"%s%n garbage"
+
+
+def call_order_cases(t0, h, *, output=None, fixed=None, unknown_vr=999, not_integer_vr=None, serializable=False):
+    """FMI calls out of order, or with arguments the FMI 2.0 state machine forbids (§4.2.4), as action
+    sequences: ``[(key, subject, label, actions, offending)]``.
+
+    Parameters
+    ----------
+    t0, h : float
+        Start time and a communication step [s].
+    output : str, optional
+        A Real output (it is set: illegal).
+    fixed : (str, value), optional
+        A fixed parameter and a value to set after initialisation (illegal).
+    unknown_vr : int
+        A value reference no Real variable has.
+    not_integer_vr : int, optional
+        A value reference no Integer variable has (``fmi2SetInteger`` on it is illegal).
+    serializable : bool
+        Add ``fmi2DeSerializeFMUstate`` of garbage bytes (for an FMU that advertises it).
+
+    A refused step is followed by a good one where the FMU may recover (a master may correct the input
+    and step again); ``offending`` is the index of the first illegal action.
+    """
+    cases = [
+        ("step-before-init", "fmi2DoStep", "fmi2DoStep before initialization", [["step", t0, h]], 0),
+        ("step-in-init", "fmi2DoStep", "fmi2DoStep in initialization mode",
+         [["setup", t0], ["enter"], ["step", t0, h]], 2),
+        ("exit-without-enter", "fmi2ExitInitializationMode",
+         "fmi2ExitInitializationMode without fmi2EnterInitializationMode",
+         [["setup", t0], ["exit"], ["step", t0, h]], 1),
+        ("enter-twice", "fmi2EnterInitializationMode", "fmi2EnterInitializationMode twice",
+         [["setup", t0], ["enter"], ["enter"], ["exit"], ["step", t0, h]], 2),
+        ("step-after-terminate", "fmi2DoStep", "fmi2DoStep after fmi2Terminate",
+         [["init", {}], ["step", t0, h], ["terminate"], ["step", t0 + h, h]], 3),
+        ("gap", "fmi2DoStep", "fmi2DoStep with a gap in time (t = t_last + 3 h)",
+         [["init", {}], ["step", t0, h], ["step", t0 + 3 * h, h], ["step", t0 + h, h]], 2),
+        ("overlap", "fmi2DoStep", "fmi2DoStep overlapping the last step (t = t_last + h / 2)",
+         [["init", {}], ["step", t0, h], ["step", t0 + 0.5 * h, h], ["step", t0 + h, h]], 2),
+        ("negative-step", "fmi2DoStep", "fmi2DoStep with a negative step size",
+         [["init", {}], ["step", t0, -h], ["step", t0, h]], 1),
+        ("nan-step", "fmi2DoStep", "fmi2DoStep with a NaN step size",
+         [["init", {}], ["step", t0, math.nan], ["step", t0, h]], 1),
+        ("unknown-vr", "fmi2SetReal", f"fmi2GetReal/fmi2SetReal of the unknown value reference {unknown_vr}",
+         [["init", {}], ["get_vr", "Real", unknown_vr], ["set_vr", "Real", unknown_vr, 1.0], ["step", t0, h]], 1),
+    ]
+    if not_integer_vr is not None:
+        cases.append(("wrong-type", "fmi2SetInteger", f"fmi2SetInteger of value reference {not_integer_vr}, which "
+                      f"no Integer variable has", [["init", {}], ["set_vr", "Integer", not_integer_vr, 3],
+                                                   ["step", t0, h]], 1))
+    if fixed is not None:
+        name, value = fixed
+        cases.append(("fixed-after-init", "fmi2Set", f"fixed parameter {name} set after initialization",
+                      [["init", {}], ["set", {name: value}], ["step", t0, h]], 1))
+    if output is not None:
+        cases.append(("output-set", "fmi2SetReal", f"output {output} set",
+                      [["init", {}], ["set", {output: 1.0}], ["step", t0, h]], 1))
+    if serializable:
+        cases.append(("garbage-state", "fmi2DeSerializeFMUstate", "fmi2DeSerializeFMUstate of garbage bytes",
+                      [["init", {}], ["step", t0, h], ["set_state_bytes", GARBAGE_STATE.hex()], ["step", t0 + h, h],
+                       ["reset"], ["init", {}], ["step", t0, h]], 2))
+    return cases
+
+
+def out_of_order_cases(facts):
+    """:func:`call_order_cases` for the FMU ``facts`` describe, as cases of the ``refuse`` kind."""
+    fixed = [v for v in facts.by("parameter", ("Real", "Integer")) if v["variability"] == "fixed"
+             and v["start"] is not None]
+    outputs = facts.by("output")
+    used = {v["vr"] for v in facts.variables if v["type"] == "Real"}
+    integer = {v["vr"] for v in facts.variables if v["type"] == "Integer"}
+    unknown = 999 if 999 not in used else max(used) + 1000
+    not_integer = min(set(range(len(facts.variables) + 1)) - integer)
+    cases = call_order_cases(facts.t0, facts.h, output=outputs[0]["name"] if outputs else None,
+                             fixed=(fixed[0]["name"], facts.start(fixed[0]["name"])) if fixed else None,
+                             unknown_vr=unknown, not_integer_vr=not_integer,
+                             serializable=facts.flags.get("canGetAndSetFMUstate", False)
+                             and facts.flags.get("canSerializeFMUstate", False))
+    out = []
+    for key, subject, label, actions, offending in cases:
+        if subject == "fmi2Set":
+            subject = f"fmi2Set{fixed[0]['type']}"
+        out.append(_refusal("dynamic.out-of-order", subject, label, actions, offending))
+    return out
+
+
+def groups(root, reference=None):
+    """The dynamic cases for an FMU, by group: ``{group name: [case, ...]}``.
+
+    ``reference`` is a :class:`~.crosscheck.Reference` (or None): adds the cross-check simulation.
+    """
+    facts = FmuFacts(root)
+    flags = facts.flags
+    out = {"basic": [{"rule": "dynamic.exports", "subject": "binary", "kind": "exports"},
+                     {"rule": "dynamic.call-sequence", "subject": "instantiate..freeInstance", "kind": "sequence"},
+                     {"rule": "dynamic.feedthrough", "subject": "ModelStructure/Outputs", "kind": "feedthrough"}],
+           "reset": [{"rule": "dynamic.reset", "subject": "fmi2Reset", "kind": "reset"}],
+           "two-instances": [{"rule": "dynamic.two-instances", "subject": "canBeInstantiatedOnlyOncePerProcess",
+                              "kind": "two-instances"}]}
+    state = []
+    if flags.get("canGetAndSetFMUstate"):
+        state.append({"rule": "dynamic.state", "subject": "canGetAndSetFMUstate", "kind": "state"})
+    if flags.get("canSerializeFMUstate"):
+        state.append({"rule": "dynamic.state", "subject": "canSerializeFMUstate", "kind": "serialize"})
+    if state:
+        out["state"] = state
+    if flags.get("canHandleVariableCommunicationStepSize"):
+        out["variable-step"] = [{"rule": "dynamic.variable-step", "subject": "canHandleVariableCommunicationStepSize",
+                                 "kind": "variable-step"}]
+    out["out-of-order"] = out_of_order_cases(facts)
+    bad = bad_input_cases(facts)
+    if bad:
+        out["bad-input"] = bad
+    if is_ours(root):
+        names = {v["name"] for v in facts.variables}
+        ticks = {"T_in", "rate_ratio"} <= names
+        out["tick-contract"] = [{"rule": "dynamic.tick-contract", "subject": "step-size invariance",
+                                 "kind": "tick-contract", "ticks": ticks}]
+    if reference is not None:
+        out["crosscheck"] = [{"rule": "crosscheck", "subject": reference.name, "kind": "simulate",
+                              **reference.simulation()}]
+    return out
+
+
+def static_skips(root):
+    """Findings (as dicts) for the capability checks that do not apply (the flag is not advertised)."""
+    flags = FmuFacts(root).flags
+    skips = []
+    for flag, rule in (("canGetAndSetFMUstate", "dynamic.state"), ("canSerializeFMUstate", "dynamic.state"),
+                       ("canHandleVariableCommunicationStepSize", "dynamic.variable-step")):
+        if not flags.get(flag):
+            skips.append({"rule": rule, "subject": flag, "outcome": "skip",
+                          "message": f"{flag} is not advertised: not tested"})
+    return skips

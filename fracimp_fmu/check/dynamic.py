@@ -1,0 +1,535 @@
+"""Dynamic checks: the cases of :mod:`.cases` run on real instances, in child processes.
+
+Parent side, :func:`run_group` starts ``python -m fracimp_fmu.check.dynamic`` with a group of cases on
+stdin. The child (:func:`main`) runs them one after the other, each on fresh instances, and prints one
+line tagged :data:`CASE_TAG` per case as soon as it is judged, flushed; then it leaves with
+``os._exit`` (as :mod:`fracimp_fmu.cosim.sweep` does), so an exit-time abort of pythonfmu 0.7.0 after
+correct output (DESIGN.md §7) is no failure. When the process dies (a crash of the FMU, a timeout), the
+parent reports the case that was running as failed, with the signal and the FMI call that was active
+(from :mod:`faulthandler`'s dump on stderr), and starts a new child for the cases left: the checker
+survives every FMU.
+
+Kinds of case (``case["kind"]``): ``exports`` (the FMI 2.0 functions the binary must export),
+``sequence`` (instantiate, setup, init, steps, terminate, free), ``feedthrough`` (outputs declared without
+a dependency on an input do not move when it is set), ``reset``, ``two-instances``, ``state`` and
+``serialize`` (round trips of the FMU state), ``variable-step``, ``refuse`` (a bad input or a call out of
+order must get an error status and a log message), ``tick-contract`` (DESIGN.md §5 for our FMUs) and
+``simulate`` (the cross-check run, compared by the parent).
+"""
+
+import faulthandler
+import json
+import math
+import os
+import re
+import signal
+import subprocess
+import sys
+import time
+
+__all__ = ["CASE_TAG", "FMI2_FUNCTIONS", "run_group", "main"]
+
+CASE_TAG = "FRACIMP-CHECK-CASE "
+STDERR_TAIL = 3000
+FMI2_FUNCTIONS = (
+    "fmi2GetTypesPlatform", "fmi2GetVersion", "fmi2SetDebugLogging", "fmi2Instantiate", "fmi2FreeInstance",
+    "fmi2SetupExperiment", "fmi2EnterInitializationMode", "fmi2ExitInitializationMode", "fmi2Terminate",
+    "fmi2Reset", "fmi2GetReal", "fmi2GetInteger", "fmi2GetBoolean", "fmi2GetString", "fmi2SetReal",
+    "fmi2SetInteger", "fmi2SetBoolean", "fmi2SetString", "fmi2GetFMUstate", "fmi2SetFMUstate",
+    "fmi2FreeFMUstate", "fmi2SerializedFMUstateSize", "fmi2SerializeFMUstate", "fmi2DeSerializeFMUstate",
+    "fmi2GetDirectionalDerivative", "fmi2SetRealInputDerivatives", "fmi2GetRealOutputDerivatives",
+    "fmi2DoStep", "fmi2CancelStep", "fmi2GetStatus", "fmi2GetRealStatus", "fmi2GetIntegerStatus",
+    "fmi2GetBooleanStatus", "fmi2GetStringStatus",
+)
+_REFUSED = ("Error", "Discard")
+_N_STEPS = 100
+
+
+# ================================================================== parent side
+
+def _fmi_call_of(stderr):
+    """The FMI function active when the child died, from faulthandler's dump (innermost fmpy frame)."""
+    for line in stderr.splitlines():
+        m = re.search(r'File "[^"]*fmpy[/\\]fmi2\.py", line \d+ in (\w+)', line)
+        if m and m.group(1) not in ("w", "_fmi2Function"):
+            name = m.group(1)
+            return name if name.startswith("fmi2") else "fmi2" + name[0].upper() + name[1:]
+    return None
+
+
+def _died(proc_rc, stderr, timed_out, timeout):
+    if timed_out:
+        return f"no result within {timeout:g} s (the FMU hangs); the process was killed"
+    try:
+        how = f"killed by {signal.Signals(-proc_rc).name}" if proc_rc < 0 else f"exit code {proc_rc}"
+    except ValueError:
+        how = f"exit code {proc_rc}"
+    call = _fmi_call_of(stderr)
+    where = f" in {call}" if call else ""
+    lines = [ln.strip() for ln in stderr.splitlines() if ln.strip()]
+    fatal = [ln for ln in lines if ln.startswith("Fatal Python error")]  # faulthandler's headline
+    said = (fatal or [ln for ln in lines if not ln.startswith(("case ", "Extension modules"))] or [""])[-1]
+    return f"the host process crashed{where} ({how}){': ' + said[:200] if said else ''}"
+
+
+def run_group(fmu, unzipdir, cases, *, timeout=180.0, python=None, slots=None):
+    """Run ``cases`` on ``fmu`` in child processes; returns ``[(case, [finding dicts], seconds)]``.
+
+    A child that dies is reported on the case it was running; the remaining cases go to a new child.
+    ``slots`` (a semaphore) limits how many children run at once.
+    """
+    cmd = [python or sys.executable, "-m", "fracimp_fmu.check.dynamic"]
+    results = {}
+    start = 0
+    while start < len(cases):
+        spec = json.dumps({"fmu": str(fmu), "unzipdir": str(unzipdir), "cases": cases[start:],
+                           "offset": start}, allow_nan=True)
+        t0 = time.perf_counter()
+        if slots is not None:
+            slots.acquire()
+        try:
+            proc = subprocess.Popen(cmd, stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                                    text=True)
+            timed_out = False
+            try:
+                out, err = proc.communicate(spec, timeout=timeout)
+            except subprocess.TimeoutExpired:
+                proc.kill()
+                out, err = proc.communicate()
+                timed_out = True
+        finally:
+            if slots is not None:
+                slots.release()
+        for line in out.splitlines():
+            if line.startswith(CASE_TAG):
+                try:
+                    r = json.loads(line[len(CASE_TAG):])
+                except json.JSONDecodeError:
+                    continue
+                results[r["index"]] = (r["findings"], r["seconds"])
+        missing = [i for i in range(start, len(cases)) if i not in results]
+        if not missing:
+            break
+        i = missing[0]
+        results[i] = ([{"rule": cases[i]["rule"], "subject": cases[i]["subject"], "outcome": "fail",
+                        "message": f"{_label(cases[i])}: {_died(proc.returncode, err, timed_out, timeout)}"}],
+                      time.perf_counter() - t0)
+        start = i + 1
+    return [(c, *results[i]) for i, c in enumerate(cases)]
+
+
+def _label(case):
+    return case.get("label") or case["kind"]
+
+
+# ================================================================== child side
+
+def _finding(case, outcome, message, subject=None):
+    return {"rule": case["rule"], "subject": subject or case["subject"], "outcome": outcome, "message": message}
+
+
+class _Probe:
+    """The FMU loaded in this child: instances, input signals, runs."""
+
+    def __init__(self, fmu, unzipdir):
+        from . import host
+
+        self.host = host
+        self.log = host.Log()
+        self.md, self.unzipdir = host.load(fmu, unzipdir)
+        self.vars = {v.name: v for v in self.md.modelVariables}
+        de = self.md.defaultExperiment
+        self.t0 = float(de.startTime) if de is not None and de.startTime is not None else 0.0
+        stop = float(de.stopTime) if de is not None and de.stopTime is not None else self.t0 + 1.0
+        self.h = float(de.stepSize) if de is not None and de.stepSize is not None else max((stop - self.t0) / 500, 1e-6)
+        self.inputs = [v for v in self.md.modelVariables if v.causality == "input" and v.type == "Real"]
+        self.outputs = [v.name for v in self.md.modelVariables if v.causality == "output"]
+        self.flags = self.md.coSimulation
+        self.count = 0
+
+    def new(self, label="probe"):
+        """A fresh instance (raises :class:`InstantiateError` with the FMU's log when it fails)."""
+        self.count += 1
+        inst = self.host.Instance(self.md, self.unzipdir, f"{label}_{self.count}", self.log, instantiate=False)
+        try:
+            inst.fmu.instantiate(callbacks=self.log.callbacks, loggingOn=True)
+        except Exception:
+            said = "; ".join(m["message"] for m in self.log.take())
+            raise InstantiateError(f"fmi2Instantiate returned NULL" + (f" (the FMU logged: {said!r})" if said
+                                                                       else " and logged nothing")) from None
+        return inst
+
+    def signal(self, t, phase=0.0):
+        """Values of the Real inputs at time ``t``: start + smooth sines over the run."""
+        span = _N_STEPS * self.h
+        out = {}
+        for j, v in enumerate(self.inputs):
+            start = float(v.start) if v.start is not None else 0.0
+            nominal = float(v.nominal) if getattr(v, "nominal", None) not in (None, "") else 0.0
+            amp = 0.1 * abs(nominal) if nominal else (0.1 * abs(start) if start else 1e-3)
+            f = (j + 1.3) / span
+            out[v.name] = start + amp * math.sin(2 * math.pi * f * (t - self.t0) + j + phase)
+        return out
+
+    def init(self, inst, params=None):
+        statuses = inst.initialize(start_time=self.t0, **(params or {}))
+        bad = {k: self.host.STATUS[s] for k, s in statuses.items() if s}
+        if bad:
+            raise ProbeError(f"initialisation: {bad}; log: {self.messages()}")
+
+    def messages(self):
+        return "; ".join(f"[{m['status']}] {m['message']}" for m in self.log.take())[:600] or "nothing logged"
+
+    def run(self, inst, k0, k1, h=None, phase=0.0):
+        """Steps ``k0 .. k1 - 1`` of ``h`` with the input signal; returns the output rows."""
+        h = self.h if h is None else h
+        rows = []
+        for k in range(k0, k1):
+            t = self.t0 + k * h
+            status = inst.set(**self.signal(t, phase))
+            if status:
+                raise ProbeError(f"setting the inputs at t = {t!r} returned {self.host.STATUS[status]}; "
+                                 f"log: {self.messages()}")
+            status = inst.step(t, h)
+            if status:
+                raise ProbeError(f"fmi2DoStep(t = {t!r}, h = {h!r}) returned {self.host.STATUS[status]}; "
+                                 f"log: {self.messages()}")
+            rows.append(inst.get(*self.outputs))
+        return rows
+
+
+class ProbeError(RuntimeError):
+    """A call of a probe did not return fmi2OK where it must."""
+
+
+class InstantiateError(ProbeError):
+    """fmi2Instantiate failed."""
+
+
+def _first_difference(a, b, names, k0=0):
+    for k, (ra, rb) in enumerate(zip(a, b)):
+        for name, x, y in zip(names, ra, rb):
+            if not (x == y or (x != x and y != y)):
+                return f"{name} at step {k0 + k}: {x!r} vs {y!r}"
+    if len(a) != len(b):
+        return f"{len(a)} rows vs {len(b)}"
+    return None
+
+
+def _exports(p, case):
+    import ctypes
+
+    lib = ctypes.CDLL(str(p.host.library_path(p.md, p.unzipdir)))
+    missing = [f for f in FMI2_FUNCTIONS if not hasattr(lib, f)]
+    if missing:
+        return [_finding(case, "fail", f"the binary does not export {', '.join(missing)} (FMI 2.0 requires all "
+                                       f"{len(FMI2_FUNCTIONS)} co-simulation functions)")]
+    lib.fmi2GetVersion.restype = ctypes.c_char_p
+    lib.fmi2GetTypesPlatform.restype = ctypes.c_char_p
+    version, platform = lib.fmi2GetVersion().decode(), lib.fmi2GetTypesPlatform().decode()
+    if version != "2.0" or platform != "default":
+        return [_finding(case, "fail", f"fmi2GetVersion() = {version!r}, fmi2GetTypesPlatform() = {platform!r} "
+                                       f"(expected '2.0', 'default')")]
+    return [_finding(case, "pass", f"all {len(FMI2_FUNCTIONS)} FMI 2.0 co-simulation functions exported; "
+                                   f"version {version}, types platform {platform}")]
+
+
+def _sequence(p, case):
+    inst = p.new("sequence")
+    p.init(inst)
+    initial = inst.get(*p.outputs)
+    rows = p.run(inst, 0, _N_STEPS)
+    bad = [(name, v) for row in [initial, *rows] for name, v in zip(p.outputs, row)
+           if isinstance(v, float) and not math.isfinite(v)]
+    statuses = {"fmi2Terminate": inst.call("terminate")[0]}
+    said = p.messages()
+    inst.free()
+    if statuses["fmi2Terminate"]:
+        return [_finding(case, "fail", f"fmi2Terminate returned {p.host.STATUS[statuses['fmi2Terminate']]}; "
+                                       f"log: {said}", "fmi2Terminate")]
+    if bad:
+        return [_finding(case, "fail", f"output {bad[0][0]} = {bad[0][1]!r} with finite inputs", bad[0][0])]
+    return [_finding(case, "pass", f"instantiate, setup, initialisation, {_N_STEPS} steps of h = {p.h!r} s, "
+                                   f"terminate, free: all fmi2OK, outputs finite")]
+
+
+def _feedthrough(p, case):
+    md = p.md
+    inputs = {v.name for v in p.inputs}
+    checks = []
+    for u in md.outputs:
+        if u.dependencies is None or u.variable.type != "Real":
+            continue
+        free = inputs - {d.name for d in u.dependencies}
+        if free:
+            checks.append((u.variable.name, sorted(free)))
+    if not checks:
+        return [_finding(case, "skip", "no Real output declares itself independent of a Real input")]
+    inst = p.new("feedthrough")
+    p.init(inst)
+    p.run(inst, 0, 5)
+    out = []
+    for name, free in checks:
+        before = inst.get(name)[0]
+        for i in free:
+            start = float(p.vars[i].start) if p.vars[i].start is not None else 0.0
+            inst.set(**{i: start + 1.0 + abs(start)})
+        after = inst.get(name)[0]
+        if not (after == before or (after != after and before != before)):
+            out.append(_finding(case, "fail", f"{name} changed from {before!r} to {after!r} when "
+                                              f"{', '.join(free)} were set without a step, but ModelStructure "
+                                              f"declares no dependency on them (direct feedthrough)", name))
+        else:
+            out.append(_finding(case, "pass", f"{name} does not move when {', '.join(free)} are set "
+                                              f"(no direct feedthrough, as declared)", name))
+    inst.free()
+    return out
+
+
+def _reset(p, case):
+    inst = p.new("reset")
+    p.init(inst)
+    first = p.run(inst, 0, 40)
+    status = inst.call("terminate")[0] or inst.call("reset")[0]
+    if status:
+        return [_finding(case, "fail", f"fmi2Terminate/fmi2Reset returned {p.host.STATUS[status]}; log: "
+                                       f"{p.messages()}")]
+    p.init(inst)
+    again = p.run(inst, 0, 40)
+    inst.free()
+    diff = _first_difference(again, first, p.outputs)
+    if diff:
+        return [_finding(case, "fail", f"after fmi2Reset the same run gives other outputs: {diff}")]
+    return [_finding(case, "pass", "after fmi2Terminate and fmi2Reset the same 40 steps give identical outputs")]
+
+
+def _two_instances(p, case):
+    if p.flags.canBeInstantiatedOnlyOncePerProcess:
+        return [_finding(case, "skip", "canBeInstantiatedOnlyOncePerProcess = true: one instance per process")]
+    alone = []
+    for phase in (0.0, 1.0):
+        inst = p.new("alone")
+        p.init(inst)
+        alone.append(p.run(inst, 0, 40, phase=phase))
+        inst.free()
+    a, b = p.new("side_a"), p.new("side_b")
+    p.init(a)
+    p.init(b)
+    rows = ([], [])
+    for k in range(40):
+        rows[0].extend(p.run(a, k, k + 1, phase=0.0))
+        rows[1].extend(p.run(b, k, k + 1, phase=1.0))
+    a.free()
+    b.free()
+    for got, want, name in zip(rows, alone, ("first", "second")):
+        diff = _first_difference(got, want, p.outputs)
+        if diff:
+            return [_finding(case, "fail", f"two instances stepped side by side interfere: the {name} gives "
+                                           f"other outputs than alone: {diff}")]
+    return [_finding(case, "pass", "two instances stepped interleaved with different inputs each give what "
+                                   "they give alone, bit for bit")]
+
+
+def _state(p, case, serialize):
+    n, k = 60, 30
+    first = p.new("state")
+    p.init(first)
+    p.run(first, 0, k)
+    status, state = first.call("getFMUstate")
+    if status:
+        return [_finding(case, "fail", f"fmi2GetFMUstate returned {p.host.STATUS[status]}; log: {p.messages()}",
+                         "fmi2GetFMUstate")]
+    reference = p.run(first, k, n)
+    if not serialize:
+        status = first.call("setFMUstate", state)[0]
+        if status:
+            return [_finding(case, "fail", f"fmi2SetFMUstate returned {p.host.STATUS[status]}; log: "
+                                           f"{p.messages()}", "fmi2SetFMUstate")]
+        again = p.run(first, k, n)
+        what = "restored into the same instance"
+    else:
+        status, blob = first.call("serializeFMUstate", state)
+        if status:
+            return [_finding(case, "fail", f"fmi2SerializeFMUstate returned {p.host.STATUS[status]}; log: "
+                                           f"{p.messages()}", "fmi2SerializeFMUstate")]
+        fresh = p.new("fresh")
+        p.init(fresh)
+        status, state2 = fresh.call("deSerializeFMUstate", blob)
+        if not status:
+            status = fresh.call("setFMUstate", state2)[0]
+        if status:
+            return [_finding(case, "fail", f"fmi2DeSerializeFMUstate/fmi2SetFMUstate returned "
+                                           f"{p.host.STATUS[status]}; log: {p.messages()}", "fmi2DeSerializeFMUstate")]
+        again = p.run(fresh, k, n)
+        fresh.call("freeFMUstate", state2)
+        fresh.free()
+        what = f"serialised ({len(blob)} bytes) and restored into a fresh instance"
+    first.call("freeFMUstate", state)
+    first.free()
+    diff = _first_difference(again, reference, p.outputs, k)
+    if diff:
+        return [_finding(case, "fail", f"the FMU state does not hold the whole model: after the state of step {k} "
+                                       f"was {what}, the same inputs give other outputs: {diff}")]
+    return [_finding(case, "pass", f"the state of step {k} {what}: steps {k}..{n - 1} repeat bit for bit")]
+
+
+def _variable_step(p, case):
+    inst = p.new("variable")
+    p.init(inst)
+    factors = (1.0, 0.5, 2.0, 0.7, 1.3, 0.25, 3.0)
+    t = p.t0
+    for i in range(3 * len(factors)):
+        h = p.h * factors[i % len(factors)]
+        inst.set(**p.signal(t))
+        status = inst.step(t, h)
+        if status:
+            return [_finding(case, "fail", f"fmi2DoStep(t = {t!r}, h = {h!r}) returned {p.host.STATUS[status]} "
+                                           f"although canHandleVariableCommunicationStepSize = true; log: "
+                                           f"{p.messages()}", "fmi2DoStep")]
+        row = inst.get(*p.outputs)
+        bad = [(n, v) for n, v in zip(p.outputs, row) if isinstance(v, float) and not math.isfinite(v)]
+        if bad:
+            return [_finding(case, "fail", f"output {bad[0][0]} = {bad[0][1]!r} after a step of h = {h!r} s")]
+        t += h
+    inst.free()
+    return [_finding(case, "pass", f"{3 * len(factors)} steps of {', '.join(f'{f:g}' for f in factors)} x the "
+                                   f"default step: all fmi2OK, outputs finite")]
+
+
+def _refuse(p, case):
+    from .actions import run_actions
+
+    inst = p.new("bad")
+    acts = run_actions(inst, case["actions"], p.log)
+    inst.free()
+    i0 = case["offending"]
+    before = [a for a in acts[:i0] if a["status"] != "OK"]
+    label = case["label"]
+    if before:
+        return [_finding(case, "fail", f"{label}: the calls before the offending one failed: "
+                                       f"{before[0]['op']} returned {before[0]['status']}; {before[0]['log'][:2]}")]
+    after = acts[i0:]
+    logged = [m for a in after for m in a["log"]]
+    if any(a["status"] in ("Fatal", "skipped after fatal") for a in after):
+        call = next(a["op"] for a in after if a["status"] == "Fatal")
+        return [_finding(case, "fail", f"{label}: {call} returned fmi2Fatal (the instance is lost; a bad input or "
+                                       f"call order is an fmi2Error); log: {_said(logged)}")]
+    refused = [a for a in after if a["status"] in _REFUSED]
+    if refused and logged:
+        return [_finding(case, "pass", f"{label}: {refused[0]['op']} returned {refused[0]['status']}; logged: "
+                                       f"{_said(logged)}")]
+    if refused:
+        return [_finding(case, "fail", f"{label}: {refused[0]['op']} returned {refused[0]['status']} but the FMU "
+                                       f"logged no message saying why")]
+    if logged:
+        return [_finding(case, "fail", f"{label}: logged {_said(logged)} but every call returned fmi2OK "
+                                       f"(a master cannot see the error)")]
+    return [_finding(case, "fail", f"{label}: silently accepted: every call returned fmi2OK and nothing was logged")]
+
+
+def _said(messages):
+    if not messages:
+        return "nothing"
+    first = messages[0]
+    more = f" (+{len(messages) - 1} more)" if len(messages) > 1 else ""
+    return f"[{first['status']}] {first['message'][:300]}{more}"
+
+
+def _tick_contract(p, case):
+    """DESIGN.md §5: for the same input samples the outputs at common points do not depend on the step."""
+    if case["ticks"]:
+        T_in, m = float(p.vars["T_in"].start), int(p.vars["rate_ratio"].start)
+        unit = T_in
+        steps = [T_in / m, T_in, 5 * T_in, 0.7 * T_in]
+        exact, what = True, f"controller ticks (T_in = {T_in:g} s, rate_ratio = {m})"
+    else:
+        unit = p.h
+        steps = [p.h, 5 * p.h, 10 * p.h, 7 * p.h]
+        exact, what = False, "no internal ticks: exact integration, to 1e-9 relative"
+    block = 70 * unit  # a whole number of every step size below
+    levels = {v.name: [p.signal(p.t0 + 0.37 * unit * (j + 3))[v.name] * 3.0 + (j + 1) * 1e-3
+                       for j in range(2)] for v in p.inputs}
+    at_blocks = {}
+    for h in steps:
+        n = round(2 * block / h)
+        inst = p.new("ticks")
+        p.init(inst)
+        rows = []
+        for k in range(n):
+            inst.set(**{name: lv[int((k * h) / block + 1e-9)] for name, lv in levels.items()})
+            status = inst.step(p.t0 + k * h, h)
+            if status:
+                return [_finding(case, "fail", f"fmi2DoStep(t = {p.t0 + k * h!r}, h = {h!r}) returned "
+                                               f"{p.host.STATUS[status]}; log: {p.messages()}")]
+            rows.append(inst.get(*p.outputs))
+        inst.free()
+        at_blocks[h] = [rows[round(j * block / h) - 1] for j in (1, 2)]
+    ref_h = steps[0]
+    ref = at_blocks[ref_h]
+    if all(v == 0 for row in ref for v in row):
+        return [_finding(case, "warn", "every output is 0 at the common points: the scenario tests nothing")]
+    scale = max(1.0, max(abs(v) for row in ref for v in row))
+    for h, got in at_blocks.items():
+        for row, want in zip(got, ref):
+            for name, x, y in zip(p.outputs, row, want):
+                if (exact and x != y) or (not exact and abs(x - y) > 1e-9 * scale):
+                    return [_finding(case, "fail", f"{name} at a common point is {x!r} when stepped at h = {h!r} s "
+                                                   f"but {y!r} at h = {ref_h!r} s ({what})", name)]
+    return [_finding(case, "pass", f"outputs at the common points are {'identical' if exact else 'equal'} for "
+                                   f"steps {', '.join(f'{h:g}' for h in steps)} s ({what})")]
+
+
+def _simulate(p, case):
+    import numpy as np
+    from fmpy import simulate_fmu
+
+    signal = None
+    if case.get("input"):
+        names = case["input"]["names"]
+        signal = np.array([tuple(r) for r in case["input"]["rows"]],
+                          dtype=[("time", float)] + [(n, float) for n in names])
+    r = simulate_fmu(p.unzipdir, validate=False, start_time=case["start_time"], stop_time=case["stop_time"],
+                     output_interval=case["step_size"], input=signal, output=case["outputs"])
+    return [{"rule": case["rule"], "subject": case["subject"], "outcome": "pass", "message": "simulated",
+             "data": {name: r[name].tolist() for name in r.dtype.names}}]
+
+
+_KINDS = {"exports": _exports, "sequence": _sequence, "feedthrough": _feedthrough, "reset": _reset,
+          "two-instances": _two_instances, "state": lambda p, c: _state(p, c, False),
+          "serialize": lambda p, c: _state(p, c, True), "variable-step": _variable_step, "refuse": _refuse,
+          "tick-contract": _tick_contract, "simulate": _simulate}
+
+
+def _run_case(p, case):
+    try:
+        return _KINDS[case["kind"]](p, case)
+    except InstantiateError as e:
+        return [_finding(case, "fail", f"{_label(case)}: {e}", "fmi2Instantiate")]
+    except ProbeError as e:
+        return [_finding(case, "fail", f"{_label(case)}: {e}")]
+    except Exception as e:
+        return [_finding(case, "fail", f"{_label(case)}: the probe failed on this FMU: {type(e).__name__}: {e}; "
+                                       f"log: {p.messages()}")]
+
+
+def main():
+    """Child: run the cases of the JSON spec on stdin, one tagged line per case, then ``os._exit``."""
+    faulthandler.enable()  # a crash of the FMU dumps the Python stack: the parent names the FMI call
+    spec = json.loads(sys.stdin.read())
+    try:
+        p, failed = _Probe(spec["fmu"], spec["unzipdir"]), None
+    except Exception as e:  # fmpy cannot read it, the binary does not load: every case says so
+        p, failed = None, f"cannot load the FMU: {type(e).__name__}: {e}"
+    for i, case in enumerate(spec["cases"]):
+        t = time.perf_counter()
+        print(f"case {spec['offset'] + i}: {_label(case)}", file=sys.stderr, flush=True)
+        findings = [_finding(case, "fail", f"{_label(case)}: {failed}")] if failed else _run_case(p, case)
+        line = {"index": spec["offset"] + i, "findings": findings, "seconds": time.perf_counter() - t}
+        sys.stdout.write(CASE_TAG + json.dumps(line, allow_nan=True) + "\n")
+        sys.stdout.flush()
+    sys.stderr.flush()
+    os._exit(0)  # no exit handlers: pythonfmu 0.7.0 can abort at exit after correct output (DESIGN.md §7)
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,124 @@
+"""Run every check on a list of FMUs: static rules here, dynamic groups in child processes, in parallel.
+
+Per FMU: the static rules (:mod:`.static`); the ``basic`` group (exports, call sequence, feedthrough)
+first, because an FMU that cannot be instantiated makes every other dynamic check meaningless; then the
+other groups of :func:`.cases.groups` side by side, at most ``workers`` child processes at a time; then
+the cross-check comparison (:mod:`.crosscheck`) in this process.
+"""
+
+import os
+import shutil
+import tempfile
+import threading
+import time
+from concurrent.futures import ThreadPoolExecutor
+from pathlib import Path
+
+from .cases import groups, static_skips
+from .crosscheck import compare, find_reference
+from .dynamic import run_group
+from .findings import Finding, FmuReport
+from .static import check_static
+
+__all__ = ["check_fmu", "check_fmus"]
+
+
+def check_fmus(paths, reference=None, *, workers=None, timeout=180.0, progress=None):
+    """Check FMI 2.0 co-simulation FMUs; returns one :class:`~.findings.FmuReport` per path, in order.
+
+    Parameters
+    ----------
+    paths : list of str or Path
+        The ``.fmu`` files.
+    reference : str or Path, optional
+        A folder with reference results in the FMI Cross-Check layout (:mod:`.crosscheck`).
+    workers : int, optional
+        Child processes at a time (default: the number of CPUs).
+    timeout : float
+        Seconds one child process may run before it is killed (its case is then a failure).
+    progress : callable, optional
+        Called with a line of text as each FMU's stages finish.
+    """
+    workers = int(workers or os.cpu_count() or 1)
+    if workers < 1:
+        raise ValueError(f"workers = {workers!r} must be >= 1")
+    say = progress or (lambda line: None)
+    lock = threading.Lock()
+
+    def tell(line):
+        with lock:
+            say(line)
+
+    with ThreadPoolExecutor(max_workers=workers, thread_name_prefix="check-group") as pool, \
+            ThreadPoolExecutor(max_workers=max(1, len(paths)), thread_name_prefix="check-fmu") as fmus:
+        futures = [fmus.submit(_check_one, Path(p), reference, pool, timeout, tell) for p in paths]
+        return [f.result() for f in futures]
+
+
+def check_fmu(path, reference=None, **options):
+    """Check one FMU; returns its :class:`~.findings.FmuReport` (options as :func:`check_fmus`)."""
+    return check_fmus([path], reference, **options)[0]
+
+
+def _findings(rows):
+    out = []
+    for case, found, seconds in rows:
+        share = seconds / max(1, len(found))
+        out += [(Finding(f["rule"], f["subject"], f["outcome"], f["message"], share), f.get("data")) for f in found]
+    return out
+
+
+def _check_one(path, reference, pool, timeout, tell):
+    t0 = time.perf_counter()
+    report = FmuReport(str(path))
+    static, root = check_static(path)
+    report.findings += static
+    if root is None:
+        report.seconds = time.perf_counter() - t0
+        return report
+    report.model = root.get("modelName") or path.stem
+    tell(f"{path.name}: static checks done ({len(static)} findings)")
+    if any(f.rule == "static.binary" and f.outcome == "fail" for f in static):
+        report.findings.append(Finding("dynamic", "binary", "skip", "no binary for this platform: nothing to run"))
+        report.seconds = time.perf_counter() - t0
+        return report
+    ref = None
+    if reference is not None:
+        ref = find_reference(reference, report.model)
+        if ref is None:
+            report.findings.append(Finding("crosscheck", report.model, "skip",
+                                           f"no {report.model}_ref.csv with {report.model}_ref.opt below {reference}"))
+    unzipdir = Path(tempfile.mkdtemp(prefix=f"fracimp_check_{report.model}_"))
+    try:
+        from fmpy import extract
+
+        extract(str(path), unzipdir=str(unzipdir))
+        todo = groups(root, ref)
+        basic = _findings(run_group(path, unzipdir, todo.pop("basic"), timeout=timeout))
+        report.findings += [f for f, _ in basic]
+        tell(f"{path.name}: call sequence done")
+        if any(f.subject == "fmi2Instantiate" and f.outcome == "fail" for f, _ in basic):
+            for name, cases in todo.items():
+                report.findings.append(Finding(f"dynamic.{name}" if name != "crosscheck" else "crosscheck",
+                                               "fmi2Instantiate", "skip",
+                                               "not run: fmi2Instantiate fails (see dynamic.call-sequence)"))
+        else:
+            futures = {name: pool.submit(run_group, path, unzipdir, cases, timeout=timeout)
+                       for name, cases in todo.items()}
+            for name, fut in futures.items():
+                rows = _findings(fut.result())
+                for f, data in rows:
+                    if data is not None:  # the cross-check run: compare here
+                        t = time.perf_counter()
+                        found = compare(data, ref.reference(), ref.options()["StopTime"])
+                        for g in found:
+                            g.seconds = f.seconds / max(1, len(found)) + (time.perf_counter() - t) / len(found)
+                        report.findings += found
+                    else:
+                        report.findings.append(f)
+                tell(f"{path.name}: {name} done")
+            report.findings += [Finding(**s) for s in static_skips(root)]
+    finally:
+        shutil.rmtree(unzipdir, ignore_errors=True)
+    report.seconds = time.perf_counter() - t0
+    return report
