@@ -68,10 +68,17 @@ def _findings(rows):
     return out
 
 
+# The static rules run one FMU at a time: fmpy's validator (lxml) parses the FMI schema, and libxml2's
+# lazy set-up of its built-in schema types is not thread safe: two first parses at once failed every FMU
+# in CI ("Internal error: xmlSchemaPValAttrNodeValue, the given type is not a built-in type").
+_STATIC_LOCK = threading.Lock()
+
+
 def _check_one(path, reference, pool, timeout, tell):
     t0 = time.perf_counter()
     report = FmuReport(str(path))
-    static, root = check_static(path)
+    with _STATIC_LOCK:
+        static, root = check_static(path)
     report.findings += static
     if root is None:
         report.seconds = time.perf_counter() - t0
