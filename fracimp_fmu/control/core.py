@@ -5,6 +5,7 @@ one ``dict`` of numpy arrays so that an FMU can save, restore and serialise it b
 """
 
 from dataclasses import dataclass
+from operator import mul
 
 import numpy as np
 
@@ -52,19 +53,22 @@ class TickFilter:
         self.den_tail = np.array(filt.den[1:], dtype=float)
         self.scale = float(filt.scale)
         self.filter = filt
+        # The tick runs on Python floats: numpy calls on arrays this small cost microseconds each
+        # (more with a multithreaded BLAS on a busy machine), float arithmetic tens of nanoseconds.
+        self._keys = (name + ".u", name + ".y")
+        self._num, self._den_tail = self.num.tolist(), self.den_tail.tolist()
 
     def init_state(self, state):
-        state[self.name + ".u"] = np.zeros(self.num.size)  # slow input history, newest first
-        state[self.name + ".y"] = np.zeros(self.den_tail.size)  # raw fast output history, newest first
+        state[self._keys[0]] = np.zeros(self.num.size)  # slow input history, newest first
+        state[self._keys[1]] = np.zeros(self.den_tail.size)  # raw fast output history, newest first
 
     def tick(self, state, sample, u=0.0):
         """Advance one fast tick; on a slow tick, ``u`` is the new input sample. Returns the output."""
-        uh = state[self.name + ".u"]
-        yh = state[self.name + ".y"]
+        uh, yh = state[self._keys[0]], state[self._keys[1]]
         if sample:
             uh[1:] = uh[:-1]
             uh[0] = u
-        y = float(self.num @ uh - self.den_tail @ yh)
+        y = sum(map(mul, self._num, uh.tolist())) - sum(map(mul, self._den_tail, yh.tolist()))
         if yh.size:
             yh[1:] = yh[:-1]
             yh[0] = y
@@ -145,14 +149,15 @@ class MultirateCore:
                 f"step from t = {t!r} s starts at tick {ticks.start}, but the next tick due is "
                 f"{self.tick} (t = {self.time!r} s): steps must follow each other"
             )
-        u = np.asarray(u, dtype=float)
+        st = self.state
+        held, y, k_next = st["u"], st["y"], st["k"]
         for k in ticks:
             sample = k % self.rate_ratio == 0
             if sample:
-                self.state["u"][:] = u
-            self.state["y"][:] = self._tick(sample, self.state["u"])
-            self.state["k"][0] = k + 1
-        return self.state["y"].copy()
+                held[:] = u
+            y[:] = self._tick(sample, held)
+            k_next[0] = k + 1
+        return y.copy()
 
     def get_state(self):
         """Deep copy of the whole state."""

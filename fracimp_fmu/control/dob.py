@@ -11,6 +11,7 @@ With the nominal model equal to the plant, the human feels ``v/F_h -> Q P_M`` fo
 """
 
 from functools import lru_cache
+from operator import mul
 
 import numpy as np
 
@@ -286,7 +287,7 @@ class DobPowerAssist(MultirateCore):
             setattr(self, key, value)
         h = p["T_in"] / p["rate_ratio"]
         band = (p["f_low"], p["f_high"])
-        self._c_v = velocity_weights(p["rate_ratio"])
+        self._c_v = velocity_weights(p["rate_ratio"]).tolist()  # floats for the tick
         self._build_q(h, band, q_frac_filter)
         self._build_model(h, band, int_filter)
         super().__init__(T_in=p["T_in"], rate_ratio=p["rate_ratio"], t0=t0)
@@ -313,6 +314,8 @@ class DobPowerAssist(MultirateCore):
         # h/(2 tau_q) (2.5 % of M_n with the defaults: the assisted admittance would be 1 dB off at 1 Hz).
         self._qi_c = c @ Ia
         self._qi_d = c @ Ib + np.array([Mn / tau if n == 1 else 0.0, 0.0])  # biproper only for one lag
+        self._qi_out = (self._qi_c.tolist(), self._qi_d.tolist())  # the same, as floats for the tick
+        self._qi_step = (self._qi_phi.tolist(), self._qi_gam.tolist())
         phi = self.q - n
         if phi == 0.0:
             self._qf = None
@@ -340,6 +343,7 @@ class DobPowerAssist(MultirateCore):
             Bc = np.array([[1.0 / Mm]])
         self._pm_phi, self._pm_gam = _zoh(Ac, Bc, h)
         self._pm_gam = self._pm_gam[:, 0]
+        self._pm_step = (self._pm_phi.tolist(), self._pm_gam.tolist())  # as floats for the tick
         if Km > 0 and _fractional(r):
             filt = int_filter if int_filter is not None else _integrator_fit(
                 r, band, self.order, self.T_in, self.rate_ratio)
@@ -372,22 +376,26 @@ class DobPowerAssist(MultirateCore):
             st["x_prev"][0] = u[0]
         # The velocity T_in before the middle of this tick (linear interpolation of the period means):
         # the same lag at every tick, so v moves as smoothly as v_ref does (no ripple at 1/T_in).
-        v = vbar[0] + self._c_v[int(st["k"][0]) % self.rate_ratio] * (vbar[0] - vbar[1])
+        v_new, v_old = vbar.tolist()
+        v = v_new + self._c_v[int(st["k"][0]) % self.rate_ratio] * (v_new - v_old)
         pm = st["pm"]
-        v_ref = pm[0]
+        v_ref = float(pm[0])
         F_m = self.A * (v_ref - v)
         # The DOB compares v with the force that caused it: v (a difference over the last input period,
         # then held) lags the tick by T_in on average, and a force acts from the tick after the one that
         # computed it, so the force enters delayed by T_in + T_fast.
         hist = st["F_hist"]
-        inp = np.array([v, hist[-1]])
+        F_old = float(hist[-1])
         hist[1:] = hist[:-1]
         hist[0] = F_m
+        # Float arithmetic on these tiny systems (see TickFilter): numpy calls would cost microseconds each.
         qi = st["qi"]
-        e = self._qi_c @ qi + self._qi_d @ inp  # mean of Q_int (P_n^-1 v - F_m) over this tick
-        qi[:] = self._qi_phi @ qi + self._qi_gam @ inp
+        x = qi.tolist()
+        (c, (d_v, d_F)), (phi, gam) = self._qi_out, self._qi_step
+        e = sum(map(mul, c, x)) + (d_v * v + d_F * F_old)  # mean of Q_int (P_n^-1 v - F_m) over this tick
+        qi[:] = [sum(map(mul, row, x)) + (g_v * v + g_F * F_old) for row, (g_v, g_F) in zip(phi, gam)]
         if self._qf is None:
-            f_hat = float(e)
+            f_hat = e
         else:
             acc = st["e_mean"]
             if sample:
@@ -396,5 +404,6 @@ class DobPowerAssist(MultirateCore):
             acc[0] += e
             f_hat = self._qf.tick(st, sample, acc[1])
         drive = f_hat - (self.K_m * self._int.tick(st, sample, v_ref) if self._int is not None else 0.0)
-        pm[:] = self._pm_phi @ pm + self._pm_gam * drive
+        x = pm.tolist()
+        pm[:] = [sum(map(mul, row, x)) + g * drive for row, g in zip(*self._pm_step)]
         return F_m, f_hat, v, v_ref

@@ -56,6 +56,8 @@ class _Biquad:
 
     def __init__(self, name, num, den):
         self.key, self.num, self.a = name, num, den[1:]
+        self._a1, self._a2 = float(den[1]), float(den[2])
+        self._rows = [tuple(row) for row in np.asarray(num, dtype=float).tolist()]
 
     def init_state(self, state, u0=0.0):
         # Memory at the steady state of a constant input u0 (bumpless start at any position).
@@ -63,10 +65,10 @@ class _Biquad:
 
     def __call__(self, state, u):
         wh = state[self.key]
-        w = u - self.a @ wh
-        y = self.num[:, 0] * w + self.num[:, 1:] @ wh
-        wh[1], wh[0] = wh[0], w
-        return y  # [H u, s H u, s^2 H u]
+        w1, w2 = wh.tolist()  # float arithmetic: see TickFilter
+        w = u - (self._a1 * w1 + self._a2 * w2)
+        wh[0], wh[1] = w, w1
+        return [n0 * w + (n1 * w1 + n2 * w2) for n0, n1, n2 in self._rows]  # [H u, s H u, s^2 H u]
 
 
 def _as_multirate(filt, m):
@@ -274,7 +276,7 @@ class FractionalImpedance(MultirateCore):
             elif self.r == 0.0:
                 F += self.K_d * e_v
             st["hold"][:] = (F, v_r - e_v, e_v)
-        F, v_est, e_v = st["hold"]
+        F, v_est, e_v = st["hold"].tolist()
         if self._Ir is not None:
             F = F + self.K_d * self._Ir.tick(st, sample, e_v)  # Eq. 9: K_d I_r (v_ref - v), fast rate
         return F, v_est

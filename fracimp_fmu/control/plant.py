@@ -72,8 +72,10 @@ class MotorPlant:
 
     def step(self, h, F_m, F_h):
         """Advance ``h`` seconds with both forces [N] held; returns ``(x, v)``."""
-        self.state["xv"][:] = zoh_step(self.M, self.B, h, self.x, self.v, F_m + F_h)
-        return self.x, self.v
+        xv = self.state["xv"]
+        x, v = zoh_step(self.M, self.B, h, float(xv[0]), float(xv[1]), F_m + F_h)
+        xv[0], xv[1] = x, v  # element by element: a slice assignment costs several times more
+        return x, v
 
     def get_state(self):
         return {key: value.copy() for key, value in self.state.items()}

@@ -100,6 +100,7 @@ class CoreSlave(Fmi2Slave):
         self._multirate = is_multirate(cls.core)
         self._inputs = tuple(cls.core.INPUTS)
         self._input_names = tuple(p.name for p in self._inputs)
+        self._output_index = {p.name: i for i, p in enumerate(cls.core.OUTPUTS)}
         self._by_vr = {}
         self._values = {s.name: s.start for s in self._specs if s.causality in ("input", "parameter")}
         self._phase = INSTANTIATED
@@ -185,20 +186,20 @@ class CoreSlave(Fmi2Slave):
                 self._log_error(f"outputs cannot be computed with these parameters: {e}")
         return self._preview[1]
 
-    def _outputs(self, core):
-        if self._multirate:
-            return core.state["y"].tolist()
-        return [float(getattr(core, name)) for name in core.outputs]
-
     def _read(self, spec):
+        # The hot path of fmi2GetReal (an output of the running core) comes first and costs little.
+        index = self._output_index.get(spec.name)
+        if index is not None:
+            core = self._core if self._core is not None else self._current_core()
+            if core is None:
+                return math.nan
+            return core.state["y"][index] if self._multirate else getattr(core, spec.name)
         if spec.causality in ("input", "parameter"):
             return self._values[spec.name]
         core = self._current_core()
         if spec.name == FILTERS:
             return "" if core is None else filters_json(core)
-        if core is None:
-            return math.nan
-        return self._outputs(core)[[p.name for p in core.OUTPUTS].index(spec.name)]
+        raise AssertionError(f"{spec.name} is neither an output, an input, a parameter nor {FILTERS}")
 
     def _write(self, spec, value):
         what = f"fmi2Set{spec.type}: {spec.causality} {spec.name}"
