@@ -2,7 +2,10 @@
 
 Any test that *loads* one of our FMUs runs it in a child process (``run_case``) and judges the child's
 JSON result line, not its exit code: pythonfmu 0.7.0 has an exit-time use-after-free, so a process that
-loaded our FMUs can abort with ``free(): corrupted unsorted chunks`` after correct output (DESIGN.md §7).
+loaded a pythonfmu FMU can abort with ``free(): corrupted unsorted chunks`` after correct output (DESIGN.md
+§7). Our native loader (fracimp_fmu/fmi/loader.c) avoids it, and tests/test_fmu_loader.py shows that with
+50 clean exits per host; the child processes stay, so that a regression, or an FMU built without a C
+compiler (pythonfmu's plain binary), cannot fail or hide a result.
 """
 
 import json
