@@ -1,12 +1,13 @@
 """Bad input never crashes the host: every case gets a non-OK, non-fatal status and a logged message
 naming the variable and the allowed range; nothing is clamped.
 
-How statuses come out of pythonfmu 0.7.0 (read in its C++ wrapper and measured): a Python exception in
-any hook is ``fmi2Fatal`` (so the slave never lets one out); the return value of every hook except
-``do_step`` is ignored (setters, ``exit_initialization_mode``, ``set_fmu_state`` always give fmi2OK);
-``do_step`` returning False gives ``fmi2Discard``. No Python hook can give ``fmi2Error``. So an error is
-logged (status Error) where it is detected, and the next ``fmi2DoStep`` returns fmi2Discard and logs it
-again; a bad step leaves the state unchanged (the master may correct the input and step again), a bad
+How statuses come out (read in pythonfmu 0.7.0's C++ wrapper and measured): a Python exception in any
+hook is ``fmi2Fatal`` (so the slave never lets one out); pythonfmu ignores the return value of every hook
+except ``do_step`` (whose False gives ``fmi2Discard``), so no Python hook can give ``fmi2Error``. The slave
+logs an error (status Error) where it detects one, and our native loader (fracimp_fmu/fmi/loader.c), which
+gives pythonfmu its own logger, returns ``fmi2Error`` from every call during which the FMU logged an
+error: a bad value or call gets fmi2Error at once, and every later fmi2DoStep gets it again with the kept
+message. A bad step leaves the state unchanged (the master may correct the input and step again); a bad
 parameter or call order is kept until fmi2Reset.
 
 The bad-input set (``BAD_INPUT``, one fresh instance each, all in one child process):
@@ -94,7 +95,7 @@ def bad_input_set():
         for var, bad, actions, _ in input_cases(_good_inputs(fmu), 0.0, h):
             def check(acts, var=var, bad=bad):
                 init, set_bad, step_bad, set_good, step_good = acts
-                assert set_bad["status"] == "OK" and step_bad["status"] == "Discard"
+                assert set_bad["status"] == "OK" and step_bad["status"] == "Error"  # inputs: judged at the step
                 [msg] = [m["message"] for m in step_bad["log"]]
                 assert f"input {var} = {bad!r}" in msg and "(-inf, inf)" in msg and "not taken" in msg
                 assert step_good["status"] == "OK" and step_good["log"] == []  # the state was not touched
@@ -102,14 +103,14 @@ def bad_input_set():
         for params, fragments in BAD_PARAMETERS[fmu]:
             def check(acts, fragments=fragments):
                 init, step, step2 = acts
-                assert init["status"] == "OK"  # pythonfmu ignores the hook's result: the error is logged
+                assert init["status"] == "Error"  # fmi2ExitInitializationMode logged the error
                 errors = [m for m in init["log"] if m["status"] == "Error"]
                 assert errors and all(m["category"] == "logStatusError" for m in errors)
                 assert "fmi2ExitInitializationMode" in errors[-1]["message"]
                 for m in (errors[-1]["message"], step["log"][-1]["message"]):
                     for fragment in fragments:
                         assert fragment in m, (fragment, m)
-                assert step["status"] == step2["status"] == "Discard"
+                assert step["status"] == step2["status"] == "Error"
             add(f"{fmu}: parameters {params}", fmu, [["init", params], ["step", 0.0, h], ["step", 0.0, h]], check)
 
         # FMI-generic call sequences from fracimp_fmu.check.cases too; the others are about our FMUs
@@ -117,44 +118,44 @@ def bad_input_set():
             0.0, h, output=ref.core_class(fmu).OUTPUTS[0].name, unknown_vr=999, not_integer_vr=0, serializable=True)}
         order_cases = [
             ("doStep before initialization", seq["step-before-init"],
-             lambda a: _discard(a[0], "called in instantiated; it is allowed only in step mode")),
+             lambda a: _refused(a[0], "called in instantiated; it is allowed only in step mode")),
             ("doStep in initialization mode", seq["step-in-init"],
-             lambda a: _discard(a[2], "called in initialization mode")),
+             lambda a: _refused(a[2], "called in initialization mode")),
             ("exit without enter", seq["exit-without-enter"],
              lambda a: (_logged(a[1], "fmi2ExitInitializationMode called in instantiated"),
-                        _discard(a[2], "called in instantiated"),
-                        _discard(a[2], "earlier error: fmi2ExitInitializationMode called in instantiated"))),
+                        _refused(a[2], "called in instantiated"),
+                        _refused(a[2], "earlier error: fmi2ExitInitializationMode called in instantiated"))),
             ("enter twice", seq["enter-twice"],
              lambda a: (_logged(a[2], "fmi2EnterInitializationMode called in initialization mode"),
-                        _discard(a[4], "earlier error"))),
+                        _refused(a[4], "earlier error"))),
             ("fixed parameter after initialization",
              [["init", {}], ["set", {_a_parameter(fmu): 0.25}], ["get", _a_parameter(fmu)], ["step", 0.0, h]],
              lambda a, p=_a_parameter(fmu), f=fmu: (_logged(a[1], f"parameter {p} is fixed"),
-                                                    _unchanged(a[2], f, p), _discard(a[3], "is fixed"))),
+                                                    _unchanged(a[2], f, p), _refused(a[3], "is fixed"))),
             ("output set", seq["output-set"],
-             lambda a: (_logged(a[1], "cannot be set"), _discard(a[2], "cannot be set"))),
+             lambda a: (_logged(a[1], "cannot be set"), _refused(a[2], "cannot be set"))),
             ("doStep after terminate", seq["step-after-terminate"],
-             lambda a: _discard(a[3], "called in terminated")),
+             lambda a: _refused(a[3], "called in terminated")),
             ("gap in time", seq["gap"],
-             lambda a: (_discard(a[2], "must start where the last one ended, at t = 0.0005 s"),
+             lambda a: (_refused(a[2], "must start where the last one ended, at t = 0.0005 s"),
                         _ok(a[3]))),
             ("overlap in time", seq["overlap"],
-             lambda a: (_discard(a[2], "must start where the last one ended"), _ok(a[3]))),
+             lambda a: (_refused(a[2], "must start where the last one ended"), _ok(a[3]))),
             ("negative step size", seq["negative-step"],
-             lambda a: (_discard(a[1], "step size finite and >= 0"), _ok(a[2]))),
+             lambda a: (_refused(a[1], "step size finite and >= 0"), _ok(a[2]))),
             ("NaN step size", seq["nan-step"],
-             lambda a: (_discard(a[1], "step size finite and >= 0"), _ok(a[2]))),
+             lambda a: (_refused(a[1], "step size finite and >= 0"), _ok(a[2]))),
             ("unknown value references", seq["unknown-vr"],
-             lambda a: (_logged(a[1], "value reference 999 is not a variable of type Real"), _nan(a[1]),
-                        _logged(a[2], "value reference 999"), _discard(a[3], "earlier error"))),
+             lambda a: (_logged(a[1], "value reference 999 is not a variable of type Real of this FMU; returned nan"),
+                        _logged(a[2], "value reference 999"), _refused(a[3], "earlier error"))),
             ("wrong type", seq["wrong-type"],
              lambda a: (_logged(a[1], "value reference 0 is not a variable of type Integer"),
-                        _discard(a[2], "earlier"))),
+                        _refused(a[2], "earlier"))),
             ("garbage state", seq["garbage-state"],
-             lambda a: (_logged(a[2], "not a fracimp-fmu FMU state"), _discard(a[3], "FMU state was not changed"),
+             lambda a: (_logged(a[2], "not a fracimp-fmu FMU state"), _refused(a[3], "FMU state was not changed"),
                         _ok(a[6]))),
             ("state of another model", [["init", {}], ["set_state_bytes", _foreign_state()], ["step", 0.0, h]],
-             lambda a: (_logged(a[1], "belongs to model 'SomethingElse'"), _discard(a[2], "earlier error"))),
+             lambda a: (_logged(a[1], "belongs to model 'SomethingElse'"), _refused(a[2], "earlier error"))),
         ]
         for label, actions, check in order_cases:
             add(f"{fmu}: {label}", fmu, actions, check)
@@ -173,17 +174,13 @@ def _ok(action):
     assert action["status"] == "OK" and action["log"] == [], action
 
 
-def _nan(action):
-    assert action["value"] != action["value"], action  # NaN
-
-
 def _logged(action, fragment):
-    assert action["status"] == "OK", action  # a setter / mode change: pythonfmu returns fmi2OK
+    assert action["status"] == "Error", action  # a setter / mode change that logged an error
     assert any(fragment in m["message"] and m["status"] == "Error" for m in action["log"]), (fragment, action)
 
 
-def _discard(action, fragment):
-    assert action["status"] == "Discard", action
+def _refused(action, fragment):
+    assert action["status"] == "Error", action  # a refused step
     assert any(fragment in m["message"] for m in action["log"]), (fragment, action)
 
 
@@ -231,8 +228,10 @@ def test_messages_are_safe_for_printf_loggers(bad_input_run):
 
 
 @pytest.mark.parametrize("fmu", PRODUCT)
-def test_logging_off_stays_silent_with_the_same_statuses(bad_input_run, fmu):
-    """With logging off the host gets no message (pythonfmu's logger filters) but the same statuses."""
+def test_logging_off_gives_the_same_statuses_and_only_the_errors(bad_input_run, fmu):
+    """With logging off the host still gets errors (as from the Modelica Reference FMUs), nothing else."""
     actions = bad_input_run[f"logging off: {fmu}"]["actions"]
-    assert [a["status"] for a in actions] == ["OK", "OK", "Discard"]
-    assert all(a["log"] == [] for a in actions)
+    assert [a["status"] for a in actions] == ["OK", "OK", "Error"]
+    assert actions[0]["log"] == actions[1]["log"] == []
+    [message] = actions[2]["log"]
+    assert message["status"] == "Error" and "must be finite" in message["message"]

@@ -18,6 +18,11 @@
  *   instance's Python objects but keeps using them), every further call on that instance returns
  *   fmi2Error with a logged message; fmi2FreeInstance of such an instance frees only the loader's
  *   record and leaks pythonfmu's (freeing it would release the Python objects a second time).
+ * - Error statuses: pythonfmu returns fmi2OK from every hook but doStep (fmi2Discard at most), so a
+ *   bad value or call could only be logged. The loader hands pythonfmu its own logger (always on): a
+ *   call during which the FMU logged an error returns fmi2Error. Errors and warnings always reach the
+ *   host's logger (as in the Modelica Reference FMUs); other messages only with logging on, in the
+ *   categories the host chose (fmi2SetDebugLogging).
  * - Exit: an atexit hook registered after pythonfmu's binary is loaded runs pythonfmu's
  *   finalizePythonInterpreter before pythonfmu's own static destructor, which avoids its exit-time
  *   use-after-free. An interpreter the loader started is never finalised: no Python runs at exit.
@@ -72,6 +77,8 @@ typedef struct {
 /* ---- the fmi2 functions forwarded to pythonfmu's binary: X(name, return type, (params), (args)) ---- */
 #define FMI2_INSTANCE_CALLS(X) \
     X(fmi2SetDebugLogging, (fmi2Component c, fmi2Boolean on, size_t n, const fmi2String cat[]), (c, on, n, cat)) \
+    FMI2_INSTANCE_CALLS_BUT_DEBUG_LOGGING(X)
+#define FMI2_INSTANCE_CALLS_BUT_DEBUG_LOGGING(X) \
     X(fmi2SetupExperiment, (fmi2Component c, fmi2Boolean tolDef, fmi2Real tol, fmi2Real t0, fmi2Boolean stopDef, \
                             fmi2Real stop), (c, tolDef, tol, t0, stopDef, stop)) \
     X(fmi2EnterInitializationMode, (fmi2Component c), (c)) \
@@ -342,10 +349,40 @@ static inline void thread_state(void) {
 typedef struct {
     uint32_t magic;
     int fatal;
+    int error_logged;                    /* the FMU logged an error during the current call */
+    int logging_on;                      /* the host's debug logging, and its categories (none: all) */
+    size_t n_categories;
+    char **categories;
     fmi2Component inner;
-    const fmi2CallbackFunctions *callbacks;
+    const fmi2CallbackFunctions *callbacks; /* the host's */
+    fmi2CallbackFunctions own;           /* what pythonfmu gets: our logger, environment = this record */
     char *name;
 } Instance;
+
+static void free_categories(Instance *in) {
+    for (size_t i = 0; i < in->n_categories; i++) free(in->categories[i]);
+    free(in->categories);
+    in->categories = NULL;
+    in->n_categories = 0;
+}
+
+static int category_chosen(const Instance *in, const char *category) {
+    if (!in->n_categories) return 1;
+    for (size_t i = 0; i < in->n_categories; i++)
+        if (category && strcmp(in->categories[i], category) == 0) return 1;
+    return 0;
+}
+
+/* pythonfmu's logger calls (messages are plain text used as a format, as pythonfmu passes them). */
+static void own_logger(fmi2ComponentEnvironment env, fmi2String instance, fmi2Status status, fmi2String category,
+                       fmi2String message, ...) {
+    Instance *in = env;
+    if (status >= fmi2Error) in->error_logged = 1;
+    const fmi2CallbackFunctions *f = in->callbacks;
+    if (!f || !f->logger) return;
+    if (status >= fmi2Warning || (in->logging_on && category_chosen(in, category)))
+        f->logger(f->componentEnvironment, instance, status, category, message);
+}
 
 static Instance *usable(fmi2Component c, const char *call) {
     Instance *in = c;
@@ -368,13 +405,29 @@ static Instance *usable(fmi2Component c, const char *call) {
     EXPORT fmi2Status name params { \
         Instance *in = usable(c, #name); \
         if (!in) return fmi2Error; \
-        fmi2Component outer = c; \
         c = in->inner; \
+        in->error_logged = 0; \
         fmi2Status status = W.name args; \
-        if (status == fmi2Fatal) ((Instance *)outer)->fatal = 1; \
+        if (status == fmi2Fatal) in->fatal = 1; \
+        else if (in->error_logged && status < fmi2Error) status = fmi2Error; \
         return status; \
     }
-FMI2_INSTANCE_CALLS(FORWARD)
+FMI2_INSTANCE_CALLS_BUT_DEBUG_LOGGING(FORWARD)
+
+/* The host's choice of debug logging is the loader's filter; pythonfmu keeps logging everything. */
+EXPORT fmi2Status fmi2SetDebugLogging(fmi2Component c, fmi2Boolean on, size_t n, const fmi2String cat[]) {
+    Instance *in = usable(c, "fmi2SetDebugLogging");
+    if (!in) return fmi2Error;
+    free_categories(in);
+    in->logging_on = on != 0;
+    if (on && n && cat) {
+        in->categories = calloc(n, sizeof *in->categories);
+        if (!in->categories) return fmi2Error;
+        for (size_t i = 0; i < n; i++) in->categories[i] = strdup(cat[i] ? cat[i] : "");
+        in->n_categories = n;
+    }
+    return fmi2OK;
+}
 
 EXPORT const char *fmi2GetTypesPlatform(void) { return "default"; }
 
@@ -389,8 +442,13 @@ EXPORT fmi2Component fmi2Instantiate(fmi2String name, fmi2Type type, fmi2String 
     }
     Instance *in = calloc(1, sizeof *in);
     if (!in) return NULL;
+    in->callbacks = callbacks;
+    in->logging_on = loggingOn != 0;
+    if (callbacks) in->own = *callbacks;
+    in->own.logger = own_logger;
+    in->own.componentEnvironment = in;
     thread_state();
-    in->inner = W.fmi2Instantiate(name, type, guid, resources, callbacks, visible, loggingOn);
+    in->inner = W.fmi2Instantiate(name, type, guid, resources, &in->own, visible, 1);
     if (!in->inner) {
         if (g_started_python) {
             char message[3 * PATH_MAX];
@@ -405,7 +463,6 @@ EXPORT fmi2Component fmi2Instantiate(fmi2String name, fmi2Type type, fmi2String 
         return NULL;
     }
     in->magic = MAGIC;
-    in->callbacks = callbacks;
     in->name = strdup(name ? name : "");
     return in;
 }
@@ -421,6 +478,7 @@ EXPORT void fmi2FreeInstance(fmi2Component c) {
                "is left to the process (freeing it would release its Python objects a second time)");
     }
     in->magic = 0;
+    free_categories(in);
     free(in->name);
     free(in);
 }

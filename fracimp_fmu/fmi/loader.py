@@ -5,7 +5,8 @@ pythonfmu FMU (DESIGN.md §7). The build keeps pythonfmu's binary as
 ``binaries/linux64/<modelIdentifier>.pythonfmu.so`` and puts the loader in its place
 (``<modelIdentifier>.so``): in a host without Python it loads the Python runtime recorded here (the
 interpreter that runs the build: its libpython, home, and the ``sys.path`` entry holding numpy), then hands
-every fmi2 call to pythonfmu's binary; it also keeps one Python thread state per host thread, guards
+every fmi2 call to pythonfmu's binary; it also returns ``fmi2Error`` from every call during which the FMU
+logged an error (pythonfmu cannot), keeps one Python thread state per host thread, guards
 instances after ``fmi2Fatal``, avoids pythonfmu's exit-time use-after-free, leaves the host's signal
 handlers alone and loads pythonfmu's binary so that it cannot bind to another FMU's. See ``loader.c``.
 
@@ -32,7 +33,9 @@ SOURCE = Path(__file__).with_name("loader.c")
 PLATFORM = "linux64"
 WRAPPER_SUFFIX = ".pythonfmu.so"
 LOST = ("hosts without Python (a C/C++ master, the FMU Compliance Checker, OMSimulator's command line) need "
-        "LD_PRELOAD of libpython, PYTHONHOME and PYTHONPATH set by hand; and there is no guard after fmi2Fatal, "
+        "LD_PRELOAD of libpython, PYTHONHOME and PYTHONPATH set by hand; errors are only logged (fmi2OK from "
+        "setters, fmi2Discard from refused steps, no message with logging off); and there is no guard after "
+        "fmi2Fatal, "
         "no fix of pythonfmu's exit-time use-after-free, no thread-state caching (pythonfmu makes and deletes a "
         "Python thread state on every call from a non-Python thread: 2-3x the cost per step measured here), "
         "and pythonfmu takes the host's SIGINT/SIGPIPE handlers")

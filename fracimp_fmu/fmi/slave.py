@@ -9,7 +9,8 @@ Statuses. pythonfmu 0.7.0 (measured, and read in its ``PySlaveInstance.cpp`` / `
 Python exception in any hook into ``fmi2Fatal`` and then keeps using the Python objects it has released;
 it ignores the return value of every hook except ``do_step``, where a false value gives ``fmi2Discard``
 (and ``fmi2Terminated = true``). No Python hook can return ``fmi2Error``. So this class never lets an
-exception out of a hook and reports every error the only non-fatal way pythonfmu allows:
+exception out of a hook and reports every error the only non-fatal way pythonfmu allows (the FMU's native
+loader, :mod:`.loader`, then makes every call that logged an error return ``fmi2Error``):
 
 * the error is logged at once (status ``fmi2Error``, category ``logStatusError``), naming the variable,
   its value and the allowed range, and nothing is clamped or applied;
@@ -19,7 +20,8 @@ exception out of a hook and reports every error the only non-fatal way pythonfmu
 * a bad step (non-finite input, time that does not continue the last step) is refused with
   ``fmi2Discard``; the state is unchanged, so the master may correct the input and step again.
 
-Log messages reach the host only with logging on; they are made safe for printf-style loggers (``%``
+Log messages (with pythonfmu alone: only with logging on; through the loader: errors and warnings
+always) are made safe for printf-style loggers (``%``
 doubled, no NUL, valid UTF-8), because importers pass them as the format string.
 """
 
