@@ -63,18 +63,23 @@ def test_fmu_step_responses_are_the_library_computation(fig7):
     n_slow = round(fig7["stop_time_s"] / T)
     e_x = 2.0 + 1e-3  # largest position error [m] of the drives (1 m/s for 2 s, plus the cosine)
     num, den = derivative_filter(250.0, T)
-    # Rounding of e_x through the estimate, made by both sides, plus the filters' own accumulation (n_slow
-    # products or sums of about eps each), all passed through the l1 gain of the fractional filter.
-    per_input = 2 * EPS * e_x * _l1(num[1], den, 400) + n_slow * EPS
+    # Rounding of e_x through the estimate, made by both sides, passed through the l1 gain of the filter.
+    per_input = 2 * EPS * e_x * _l1(num[1], den, 400)
     filt = FractionalImpedance().filter
     l1_mr = float(np.sum(np.abs(filt.simulate(np.r_[1.0, np.zeros(2 * n_slow - 1)]))))
+    # The recursion's own rounding, on both sides: at most eps times the sum of |terms| of a tick, each
+    # passed through the all-pole part 1/A (its l1 gain is large: poles near 1, nearly cancelled by zeros).
+    y_raw = float(np.max(np.abs(filt.simulate(np.ones(n_slow))))) / filt.scale
+    per_tick = EPS * (np.sum(np.abs(filt.num)) + np.sum(np.abs(filt.den[1:])) * y_raw)
+    recursion = 2 * per_tick * _l1([1.0], filt.den, 2 * n_slow) * filt.scale
     gl = grunwald_letnikov(integrator(0.5), 2000, T)
     l1_gl = float(np.sum(np.abs(gl.scale * gl.num)))
-    bound = {"fractional": per_input * l1_mr, "fractional_vstep": per_input * l1_mr, "gl": per_input * l1_gl,
+    bound = {"fractional": per_input * l1_mr + recursion, "fractional_vstep": per_input * l1_mr + recursion,
+             "gl": (per_input + n_slow * EPS) * l1_gl,
              # Tustin sum of n_slow samples of v_ref, and the plant's exact ZOH recursion (n rows of eps).
              "integrator": n_slow * EPS * fig7["stop_time_s"], "lowpass": 2 * M_RATE * n_slow * EPS}
     for name, b in bound.items():
-        assert b < 1e-10
+        assert b < 1e-9
         assert fig7["vs_library_max_abs"][name] <= b, (name, fig7["vs_library_max_abs"][name], b)
     assert fig7["vs_library_max_rel"]["lowpass"] < 1e-12
 
@@ -82,17 +87,17 @@ def test_fmu_step_responses_are_the_library_computation(fig7):
 def test_fractional_step_responses_against_the_exact_one(fig7):
     """Stated approximation errors against 2 sqrt(t/pi) (t after the step)."""
     mr = {tuple(w["t_s"]): w for w in fig7["vs_exact"]["fractional"]}
-    # The shipped 1-100 Hz, order-3 fit: inside the band's times (20-160 ms) within 10 % (measured 8.6 %,
-    # RMS 3.0 %), the error an alternation between the ticks (the fit's out-of-band peak at 500 Hz).
-    assert mr[0.02, 0.16]["max_rel"] < 0.10 and mr[0.02, 0.16]["rms_rel"] < 0.04
-    assert mr[0.002, 0.02]["rms_rel"] < 0.15
+    # The shipped 1-100 Hz, order-3 fit: inside the band's times (20-160 ms) within 3 % (measured 2.2 %,
+    # RMS 1.3 %; the first table's fit, with a +51 dB peak at 665 Hz, rang between the ticks: 8.6 %).
+    assert mr[0.02, 0.16]["max_rel"] < 0.03 and mr[0.02, 0.16]["rms_rel"] < 0.02
+    assert mr[0.002, 0.02]["rms_rel"] < 0.05
     # Beyond the band it levels off at its DC gain K, as the low-pass with that K and its slowest pole:
     # both within 2 % of K at 2 s (the low-pass is 1 - exp(-2 s / 0.5 s) = 98.2 % there).
     fin = fig7["final"]
     assert abs(fin["fractional"] / fin["fractional_dc_gain"] - 1) < 0.01
     K, tau = fin["fractional_dc_gain"], fig7["lowpass"]["tau_s"]
     assert fin["lowpass"] == pytest.approx(-K * math.expm1(-fin["lowpass_t_s"] / tau), rel=1e-12)
-    assert fin["exact 2 sqrt(t/pi)"] > 1.8 * fin["fractional"]  # the ideal keeps growing
+    assert fin["exact 2 sqrt(t/pi)"] > 1.5 * fin["fractional"]  # the ideal keeps growing
     # Grünwald-Letnikov: sum of the weights Gamma(j+1.5)/(Gamma(1.5) j!) = 2 sqrt(j T/pi) (1 + 3/(8 j) + O(j^-2)).
     for w in fig7["vs_exact"]["gl"]:
         j = w["t_s"][0] / T

@@ -145,10 +145,9 @@ def margins(ctrl, plant, h_plant=H_PLANT, h_ctrl=None, f_grid=None):
 
     The exact gain margins scale the controller's force; stability there is that of the velocity and
     force (:func:`velocity_stability`). The harmonic readings take the fundamental only, which above the
-    input Nyquist ``1/(2 T_in)`` is not the whole story of a multirate loop: the default fit of
-    ``s^-0.5`` has a lightly damped pole pair at 665 Hz (radius 0.999 per fast tick) whose narrow peak
-    there may or may not fall between grid points; trust ``gain_margin_db`` when ``f_phase_cross`` lies
-    above ``1/(2 T_in)``.
+    input Nyquist ``1/(2 T_in)`` is not the whole story of a multirate loop, and a fit with a lightly
+    damped fast-rate pole pair has a narrow peak there that may fall between grid points; trust
+    ``gain_margin_db`` when ``f_phase_cross`` lies above ``1/(2 T_in)``.
     """
     if f_grid is None:
         f_grid = np.logspace(-1, np.log10(0.999 * ctrl.rate_ratio / (2 * ctrl.T_in)), 600)
