@@ -169,14 +169,14 @@ class FractionalImpedance(MultirateCore):
     -----
     Defaults (a stable, visibly fractional demo on the default plant M = 0.5 kg, B = 1 N s/m): ``r = 0.5``,
     ``K_d = 1200 N s^0.5/m`` (``|K_d (j w)^-0.5| = 107 N s/m`` at 20 Hz, 339 at 2 Hz), ``B_d = 30 N s/m``,
-    ``M_d = 0``, ``f_d = 250 Hz``, fit band 1-100 Hz, order 3, hold-aware fit (max error 0.54 dB, 0.55 deg).
+    ``M_d = 0``, ``f_d = 250 Hz``, fit band 1-100 Hz, order 3, hold-aware fit (max error 0.53 dB, 0.52 deg).
     The ``K_d s^-r`` term is the largest part of ``Z`` over 2-20 Hz (at least 1.5 times
     ``|M s + B + B_d|``): the phase of the felt ``Z`` is -42 to -19 deg there (Eq. 9: -41 to -7, the mass
     catching up at 20 Hz), between a damper's ~0 and a spring's -90. Margins of the loop broken at the
     plant input (:func:`fracimp_fmu.analysis.impedance.margins`, controller stepped at its fast tick):
     gain margin 12.6 dB (exact, lifted eigenvalues; stable down to zero gain), phase margin 38.3 deg at
     34 Hz, delay margin 3.1 ms, modulus margin 0.57; stepped every 1 ms (a computation delay of 1 ms)
-    10.8 dB, 34.5 deg, 0.51. A larger ``K_d`` costs these margins. To compare orders at equal
+    10.6 dB, 34.4 deg, 0.51. A larger ``K_d`` costs these margins. To compare orders at equal
     strength scale ``K_d = K_0 (2 pi 20 Hz)^r``: with ``K_0 = 150 N s/m`` the damper (``r = 0``) has
     7.6 dB / 55 deg, the spring (``r = 1``, 18850 N/m, a 31 Hz resonance with damping ratio 0.16)
     14.1 dB / 6 deg (raise ``B_d`` to 120 N s/m for 36 deg).
