@@ -125,7 +125,7 @@ def _check(args):
 
 # Library messages start with the Python name of the bad value ("r = 2.5 ..."); name the CLI option instead.
 _FIT_OPTIONS = {"r": "--order", "q": "--order", "tau": "--tau", "order": "--n", "rate_ratio": "--rate-ratio",
-                "T": "--T", "band": "--band"}
+                "T": "--T", "band": "--band", "max_out_of_band_db": "--max-out-of-band-db"}
 
 
 def _usage_error(err, options):
@@ -147,6 +147,8 @@ def _fit_arguments(p):
     p.add_argument("--seed", type=int, default=0, help="GSPO seed (default 0); equal seeds, equal results")
     p.add_argument("--hold-aware", action="store_true",
                    help="fit hold + filter (what the multirate system does) instead of the fast-rate filter")
+    p.add_argument("--max-out-of-band-db", type=float, metavar="DB",
+                   help="keep the gain within DB of the target's from F_HI to the fast Nyquist (default: none)")
     p.add_argument("--json", type=Path, metavar="FILE", help="write the fit (coefficients, errors, provenance) as JSON")
     p.add_argument("--no-progress", action="store_true", help="do not show progress")
 
@@ -170,7 +172,8 @@ def _fit_report(res):
         f"  poles:                     max |p| = {np.max(np.abs(f.poles())):.6f} "
         f"({'stable' if f.is_stable() else 'UNSTABLE'}, margin {res.pole_margin:g})",
         f"  fitted in {res.seconds:.2f} s, {res.nfev} evaluations",
-    ])
+    ] + ([f"  out of band:               gain at most {res.out_of_band_db:+.2f} dB over the target's "
+          f"(limit {res.max_out_of_band_db:g} dB)"] if res.max_out_of_band_db is not None else []))
 
 
 @command("fit", "fit a multirate filter to s^-r, s^r or (tau s + 1)^-q with GSPO (paper §II-B)", _fit_arguments)
@@ -183,7 +186,8 @@ def _fit(args):
     try:
         target = (lowpass(args.order, args.tau) if args.kind == "lowpass"
                   else {"integrator": integrator, "differentiator": differentiator}[args.kind](args.order))
-        options = dict(order=args.n, rate_ratio=args.rate_ratio, T=args.T, hold_aware=args.hold_aware)
+        options = dict(order=args.n, rate_ratio=args.rate_ratio, T=args.T, hold_aware=args.hold_aware,
+                       max_out_of_band_db=args.max_out_of_band_db)
         FitProblem(target, args.band, **options)  # every check, before the slow part
     except ValueError as err:
         raise _usage_error(err, _FIT_OPTIONS) from None

@@ -163,6 +163,22 @@ def test_lowpass_fit_reaches_sensible_errors():
     assert res.filter.dc_gain() == pytest.approx(1.0, abs=0.05)  # (tau s + 1)^-q is 1 at DC
 
 
+def test_out_of_band_limit_is_met_where_the_plain_fit_rings():
+    """s^-0.25 on 1-100 Hz, n = 3, hold-aware: the plain fit peaks ~11 dB above the target near the fast
+    Nyquist; with a 3 dB limit the gain stays within it on a fine grid (not the fit's own), in-band as good."""
+    fine = np.linspace(100.0, 999.9, 6000)
+    peak = lambda res: float(np.max(20 * np.log10(np.abs(  # noqa: E731
+        res.filter.response(fine, hold_aware=True) / integrator(0.25).response(2 * np.pi * fine)))))
+    options = dict(order=3, rate_ratio=2, T=1e-3, hold_aware=True, seed=0)
+    plain = fit_multirate(integrator(0.25), (1.0, 100.0), **options)
+    limited = fit_multirate(integrator(0.25), (1.0, 100.0), max_out_of_band_db=3.0, **options)
+    assert plain.max_out_of_band_db is None and plain.out_of_band_db is None and peak(plain) > 8.0
+    assert limited.max_out_of_band_db == 3.0 and peak(limited) < 3.0
+    assert limited.out_of_band_db == pytest.approx(peak(limited), abs=0.3)  # the fit's coarser grid
+    assert limited.errors.J < 1.5 * plain.errors.J and limited.filter.is_stable()
+    assert limited.to_dict()["max_out_of_band_db"] == 3.0
+
+
 def test_to_dict_is_json_with_the_documented_conventions(fit_a):
     d = json.loads(json.dumps(fit_a.to_dict()))
     assert JSON_KEYS <= set(d)
@@ -180,6 +196,7 @@ def test_to_dict_is_json_with_the_documented_conventions(fit_a):
     (dict(target=integrator(0.5), band=BAND_A, rate_ratio=1), "rate_ratio"),
     (dict(target=integrator(0.5), band=BAND_A, pole_margin=0.0), "pole_margin"),
     (dict(target=0.5, band=BAND_A), "target"),
+    (dict(target=integrator(0.5), band=BAND_A, max_out_of_band_db=float("inf")), "max_out_of_band_db"),
 ])
 def test_bad_input_is_refused_naming_the_argument(args, name):
     with pytest.raises(ValueError, match=name):
@@ -216,6 +233,7 @@ def test_cli_fit_prints_the_fit_and_writes_its_json(tmp_path, fit_a):
     (["--order", "0.5", "--band", "1", "50", "--rate-ratio", "1"], "--rate-ratio"),
     (["--order", "0.5", "--band", "1", "50", "--kind", "lowpass"], "--tau"),
     (["--order", "x", "--band", "1", "50"], "--order"),
+    (["--order", "0.5", "--band", "1", "50", "--max-out-of-band-db", "nan"], "--max-out-of-band-db"),
 ])
 def test_cli_bad_input_is_one_line_naming_the_option_with_status_2(args, option):
     proc = _cli(*args, "--no-progress")

@@ -273,12 +273,12 @@ def test_shipped_table_covers_the_defaults_and_its_errors_are_true(monkeypatch, 
 def test_shipped_fits_have_no_out_of_band_resonance(fresh_cache):
     """Between the band's top and the fast Nyquist the hold-aware gain stays near the ideal's: a lightly
     damped pole pair there (the first table had +51 dB at 665 Hz for s^-0.5) rings in every step response
-    and amplifies noise, though the in-band errors cannot see it. The defaults' s^-0.5 within 3 dB."""
+    and amplifies noise, though the in-band errors cannot see it. Checked on a fine grid, not the fit's."""
     f_hz = np.linspace(cache.DEFAULT_BAND[1], 0.9999 * cache.DEFAULT_RATE_RATIO / (2 * cache.DEFAULT_T), 8000)
     for r in cache.TABLE_R:
         f = cache.integrator_filter(r)
         excess = 20 * np.log10(np.abs(f.response(f_hz, hold_aware=True) / integrator(r).response(2 * np.pi * f_hz)))
-        assert excess.max() < (3.0 if r == 0.5 else 12.0), (r, excess.max(), f_hz[excess.argmax()])
+        assert excess.max() < cache.OUT_OF_BAND_DB, (r, excess.max(), f_hz[excess.argmax()])
 
 
 def test_a_miss_fits_once_then_memoises(monkeypatch, fresh_cache):

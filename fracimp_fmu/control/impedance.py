@@ -169,7 +169,7 @@ class FractionalImpedance(MultirateCore):
     -----
     Defaults (a stable, visibly fractional demo on the default plant M = 0.5 kg, B = 1 N s/m): ``r = 0.5``,
     ``K_d = 1200 N s^0.5/m`` (``|K_d (j w)^-0.5| = 107 N s/m`` at 20 Hz, 339 at 2 Hz), ``B_d = 30 N s/m``,
-    ``M_d = 0``, ``f_d = 250 Hz``, fit band 1-100 Hz, order 3, hold-aware fit (max error 0.53 dB, 0.52 deg).
+    ``M_d = 0``, ``f_d = 250 Hz``, fit band 1-100 Hz, order 3, hold-aware fit (max error 0.54 dB, 0.52 deg).
     The ``K_d s^-r`` term is the largest part of ``Z`` over 2-20 Hz (at least 1.5 times
     ``|M s + B + B_d|``): the phase of the felt ``Z`` is -42 to -19 deg there (Eq. 9: -41 to -7, the mass
     catching up at 20 Hz), between a damper's ~0 and a spring's -90. Margins of the loop broken at the

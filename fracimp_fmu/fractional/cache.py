@@ -23,7 +23,8 @@ from .metrics import check_band
 from .multirate import MultirateFilter, check_rate
 
 __all__ = ["DEFAULT_BAND", "DEFAULT_ORDER", "DEFAULT_T", "DEFAULT_RATE_RATIO", "DEFAULT_HOLD_AWARE",
-           "TABLE_R", "TABLE_PATH", "integrator_filter", "cache_key", "regenerate_table", "clear_memo"]
+           "OUT_OF_BAND_DB", "TABLE_R", "TABLE_PATH", "integrator_filter", "cache_key", "regenerate_table",
+           "clear_memo"]
 
 DEFAULT_BAND = (1.0, 100.0)  # [Hz]: the 2-20 Hz demo band with room, up to the loop crossover (~40 Hz)
 DEFAULT_ORDER = 3
@@ -32,6 +33,9 @@ DEFAULT_RATE_RATIO = 2
 # The controller holds each input sample for m fast ticks, so the fit that matters for the felt
 # impedance is that of hold + filter (DESIGN.md §3, "beyond the paper").
 DEFAULT_HOLD_AWARE = True
+# A controller's filter must not ring above its band (the in-band errors cannot see that): every fit
+# here keeps its gain within this many dB of the target's from the band's top to the fast Nyquist.
+OUT_OF_BAND_DB = 3.0
 TABLE_R = (0.25, 0.5, 0.75, 1.25, 1.5)
 TABLE_PATH = Path(__file__).with_name("data") / "integrator_fits.json"
 FIT_SEED = 0
@@ -99,7 +103,7 @@ def _fit(key, progress=False):
     from .targets import integrator
 
     res = fit_multirate(integrator(r), (f_lo, f_hi), order=order, rate_ratio=m, T=T, seed=FIT_SEED,
-                        hold_aware=hold, progress=progress)
+                        hold_aware=hold, max_out_of_band_db=OUT_OF_BAND_DB, progress=progress)
     if not res.filter.is_stable():
         raise ValueError(f"the fit of s^-{r:g} on ({f_lo:g}, {f_hi:g}) Hz is not stable")
     return res
@@ -164,7 +168,8 @@ def regenerate_table(path=TABLE_PATH, r_values=TABLE_R, band=DEFAULT_BAND, order
         if progress:
             e = res.errors
             print(f"  s^-{key[0]:g}: max errors {e.max_gain_db:.3f} dB, {e.max_phase_deg:.3f} deg", file=sys.stderr)
-    table = {"about": "GSPO fits of 1/s^r (fracimp_fmu.fractional.fit.fit_multirate, seed 0); "
+    table = {"about": f"GSPO fits of 1/s^r (fracimp_fmu.fractional.fit.fit_multirate, seed 0, "
+                      f"max_out_of_band_db {OUT_OF_BAND_DB:g}); "
                       "regenerate with `python -m fracimp_fmu.fractional.cache`",
              "fits": fits}
     path = Path(path)

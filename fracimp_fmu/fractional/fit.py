@@ -27,7 +27,7 @@ from math import comb
 import numpy as np
 from scipy import optimize
 
-from ..checks import in_range, integer_at_least
+from ..checks import finite, in_range, integer_at_least
 from .gspo import ProgressLine, gspo_minimize
 from .metrics import K_DEFAULT, FitErrors, check_band, evaluate, frequency_grid
 from .multirate import MultirateFilter, check_rate, hold_response
@@ -105,7 +105,7 @@ class FitProblem:
     """
 
     def __init__(self, target, band, *, order=1, rate_ratio=2, T=1e-3, hold_aware=False, K=K_DEFAULT,
-                 pole_margin=POLE_MARGIN_DEFAULT):
+                 pole_margin=POLE_MARGIN_DEFAULT, max_out_of_band_db=None):
         if not isinstance(target, Target):
             raise ValueError(f"target = {target!r} must be a Target (integrator, differentiator, lowpass)")
         n = integer_at_least("order", order, 1)
@@ -117,7 +117,17 @@ class FitProblem:
         self.target, self.n, self.m, self.T, self.K = target, n, m, T, int(K)
         self.hold_aware, self.pole_margin = bool(hold_aware), float(pole_margin)
         self.scale = target.scale(T)
-        x = np.exp(-1j * 2 * np.pi * self.f_hz * T / m)  # one fast delay on the grid
+        # Out of band, from the band's top to the fast Nyquist, the gain may exceed the target's by at most
+        # max_out_of_band_db (a penalty on the excess): the in-band errors cannot see a lightly damped pole
+        # pair up there, which rings between the ticks and amplifies noise.
+        f_top = 0.999 * m / (2 * T)
+        if max_out_of_band_db is None or self.band[1] >= f_top:
+            self.max_out_of_band_db, self.f_out = None, np.empty(0)
+        else:
+            self.max_out_of_band_db = finite("max_out_of_band_db", max_out_of_band_db)
+            self.f_out = np.geomspace(self.band[1], f_top, K + 1)[1:]
+        f_all = np.concatenate([self.f_hz, self.f_out])
+        x = np.exp(-1j * 2 * np.pi * f_all * T / m)  # one fast delay on the grid (band, then out of band)
         # Every product below is split into real matrix products: complex ones (zgemm) run up to 300x
         # slower with multithreaded OpenBLAS on a busy machine, real ones (dgemm) do not.
         x_pow = x[None, :] ** np.arange(m * n + 1)[:, None]  # denominator basis x^i, (m n + 1, K)
@@ -125,13 +135,13 @@ class FitProblem:
         self._num_basis = _ReIm(x_pow[:: m])  # numerator basis z^-i = x^(m i), (n + 1, K)
         # Products of basis pairs for the normal equations of the numerator (see _solve_numerator).
         i, j = np.divmod(np.arange((n + 1) ** 2), n + 1)
-        xm = x_pow[:: m].T
+        xm = x_pow[:: m, : self.K].T  # the numerator is solved on the band only
         self._pair_conj = (xm[:, i] * np.conj(xm[:, j])).real  # (K, (n+1)^2)
         self._pair_prod = _ReIm(xm[:, i] * xm[:, j])
         self._num_basis_t = _ReIm(xm)
         # 1/F as the raw ratio N/A must meet it: without scale (and hold, if the objective models it).
         seen = self.scale * (hold_response(x, m) if self.hold_aware else 1.0)
-        self._inv_raw = seen / target.response(2 * np.pi * self.f_hz)
+        self._inv_raw = seen / target.response(2 * np.pi * f_all)
         self._rho_pow = (1.0 - self.pole_margin) ** np.arange(m * n + 1)
         b_max = [comb(n, i) * 2.0**i for i in range(1, n + 1)]
         self.bounds = np.array([(-b, b) for b in b_max] + [(-1.0, 1.0)] * (m * n))
@@ -161,11 +171,43 @@ class FitProblem:
         e_p = np.degrees(np.angle(ratio))
         return e_g, e_p, e_p - np.copysign(180.0, e_p)  # the last: phase error of -f
 
-    def _J_of(self, num, inv):
+    def _J_of(self, num, inv, den):
         e_g, e_p, e_p_neg = self._errors_of(num, inv)
+        K = self.K
+        g = e_g[:, :K]
         with np.errstate(invalid="ignore"):
-            J = np.var(e_g, axis=1) + np.minimum(np.mean(e_p**2, axis=1), np.mean(e_p_neg**2, axis=1))
+            J = np.var(g, axis=1) + np.minimum(np.mean(e_p[:, :K] ** 2, axis=1), np.mean(e_p_neg[:, :K] ** 2, axis=1))
+            if self.f_out.size:  # gain above the target's by more than allowed, with the fitted overall gain
+                offset = np.mean(g, axis=1)[:, None] + self.max_out_of_band_db
+                J = J + np.mean(np.maximum(e_g[:, K:] - offset, 0.0) ** 2, axis=1)
+                J = J + self._pole_peaks(num, den, offset)
         return np.where(np.isfinite(J), J, np.inf)
+
+    def _pole_peaks(self, num, den, offset):
+        """Mean squared excess of the gain over ``offset`` [dB] at the frequencies of the poles above the band.
+
+        A lightly damped pole pair peaks at its own angle, in a band narrower than any affordable grid's
+        spacing (about ``pole_margin m / (pi T)`` Hz): measured, a penalty on the grid alone was beaten by a
+        pole between its points (0.2 dB seen, +12.7 dB there). So the gain is also taken at every pole.
+        """
+        P, d = den.shape[0], den.shape[1] - 1
+        companion = np.zeros((P, d, d))
+        companion[:, 0, :] = -den[:, 1:]
+        companion[:, np.arange(1, d), np.arange(d - 1)] = 1.0
+        angle = np.abs(np.angle(np.linalg.eigvals(companion)))  # per fast tick; poles of 1/A in z^(1/m)
+        f_pole = angle * self.m / (2 * np.pi * self.T)
+        above = (f_pole > self.band[1]) & (f_pole > 0)
+        if not np.any(above):
+            return np.zeros(P)
+        x = np.exp(-1j * angle)  # one fast delay at the pole's frequency
+        N = np.einsum("pi,pki->pk", num, x[:, :, None] ** (self.m * np.arange(num.shape[1])))
+        A = np.einsum("pi,pki->pk", den, x[:, :, None] ** np.arange(d + 1))
+        seen = self.scale * (hold_response(x, self.m) if self.hold_aware else 1.0)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            F = self.target.response(2 * np.pi * np.where(above, f_pole, self.band[1]))
+            e = _W_GAIN * np.log(np.abs(N * seen / (A * F))) - offset
+        e = np.where(above & np.isfinite(e), np.maximum(e, 0.0), 0.0)
+        return np.sum(e**2, axis=1) / np.maximum(np.sum(above, axis=1), 1)
 
     def _num(self, b):
         return np.concatenate([np.ones((b.shape[0], 1)), b], axis=1)
@@ -173,7 +215,8 @@ class FitProblem:
     def __call__(self, theta):
         """``J`` of every row of ``theta``, with the numerator gain and sign in closed form."""
         theta = np.atleast_2d(np.asarray(theta, dtype=float))
-        return self._J_of(self._num(theta[:, : self.n]), self._inv_target(theta[:, self.n :]))
+        k = theta[:, self.n :]
+        return self._J_of(self._num(theta[:, : self.n]), self._inv_target(k), self._denominator(k))
 
     def project(self, k):
         """Near-best normalised numerators ``b`` for reflection coefficients ``k``, and their ``J``.
@@ -184,12 +227,13 @@ class FitProblem:
         """
         k = np.atleast_2d(np.asarray(k, dtype=float))
         inv = self._inv_target(k)
-        c = self._solve_numerator(inv, np.full(inv.shape, _W_GAIN), np.zeros(inv.shape))
+        band = inv[:, : self.K]
+        c = self._solve_numerator(band, np.full(band.shape, _W_GAIN), np.zeros(band.shape))
         iterates = [c]
         for _ in range(_GAUSS_NEWTON_STEPS):
             with np.errstate(divide="ignore", invalid="ignore"):
-                w = 1.0 / self._num_basis.times(c)  # d ln N / d c_i = z^-i / N
-                ratio = inv / w
+                w = 1.0 / self._num_basis.times(c)[:, : self.K]  # d ln N / d c_i = z^-i / N
+                ratio = band / w
                 dc = self._solve_numerator(w, _W_GAIN * np.log(np.abs(ratio)), _W_PHASE * np.angle(ratio))
             c = np.where(np.isfinite(dc), c - dc, c)
             iterates.append(c)
@@ -197,7 +241,8 @@ class FitProblem:
         with np.errstate(divide="ignore", invalid="ignore"):
             b = c[:, 1:] / c[:, :1]
         b = np.clip(np.where(np.isfinite(b), b, 0.0), self.bounds[: self.n, 0], self.bounds[: self.n, 1])
-        J = self._J_of(self._num(b), np.tile(inv, (len(iterates), 1))).reshape(len(iterates), -1)
+        tile = lambda a: np.tile(a, (len(iterates), 1))  # noqa: E731
+        J = self._J_of(self._num(b), tile(inv), tile(self._denominator(k))).reshape(len(iterates), -1)
         pick = np.argmin(J, axis=0)
         rows = pick * k.shape[0] + np.arange(k.shape[0])
         return b[rows], J[pick, np.arange(k.shape[0])]
@@ -240,11 +285,22 @@ class FitProblem:
         """The :class:`MultirateFilter` of one point, with its closed-form gain and sign."""
         theta = np.asarray(theta, dtype=float)
         num = self._num(theta[None, : self.n])
-        e_g, e_p, e_p_neg = self._errors_of(num, self._inv_target(theta[None, self.n :]))
+        e_g, e_p, e_p_neg = (e[:, : self.K] for e in self._errors_of(num, self._inv_target(theta[None, self.n :])))
         sign = 1.0 if np.mean(e_p**2) <= np.mean(e_p_neg**2) else -1.0
         gain = sign * 10.0 ** (-np.mean(e_g) / 20.0)
         den = self._denominator(theta[None, self.n :])[0]
         return MultirateFilter(gain * num[0], den, rate_ratio=self.m, T=self.T, scale=self.scale, label=label)
+
+    def out_of_band_db(self, filt):
+        """Largest gain excess [dB] of ``filt`` over the target between the band's top and the fast Nyquist
+        (this problem's view), or None without an out-of-band limit."""
+        if not self.f_out.size:
+            return None
+        f_pole = np.abs(np.angle(filt.poles())) * self.m / (2 * np.pi * self.T)
+        f = np.concatenate([self.f_out, f_pole[f_pole > self.band[1]]])  # the grid, and every pole's peak
+        ratio = filt.response(f, hold_aware=self.hold_aware) / self.target.response(2 * np.pi * f)
+        with np.errstate(divide="ignore"):
+            return float(np.max(20 * np.log10(np.abs(ratio))))
 
     def errors(self, filt, hold_aware=None):
         """:class:`FitErrors` of any filter on this band (this problem's objective unless told)."""
@@ -312,6 +368,9 @@ class FitResult:
         wall time [s], optimiser name, pole margin and grid size used.
     J_search : float
         Best ``J`` of the global search, before the polish.
+    max_out_of_band_db, out_of_band_db : float or None
+        The out-of-band limit asked for, and the largest excess of the gain over the target's seen between
+        the band's top and the fast Nyquist (in the objective's view, with the overall gain of the fit).
     """
 
     filter: MultirateFilter
@@ -327,6 +386,8 @@ class FitResult:
     pole_margin: float
     K: int
     J_search: float
+    max_out_of_band_db: float | None = None
+    out_of_band_db: float | None = None
 
     def to_dict(self):
         """JSON-ready description: coefficients, errors, stability and provenance."""
@@ -351,6 +412,8 @@ class FitResult:
                        "label": self.target.label()},
             "errors_by_objective": {k: v.to_dict() for k, v in self.errors_by_objective.items()},
             "J_search": self.J_search,
+            "max_out_of_band_db": self.max_out_of_band_db,
+            "out_of_band_db": self.out_of_band_db,
             "nfev": self.nfev,
             "seconds": self.seconds,
         }
@@ -376,11 +439,12 @@ def finish_fit(problem, thetas, *, method, seed, nfev, started):
     return FitResult(filter=filt, errors=both[problem.objective_name], errors_by_objective=both,
                      seed=seed, objective=problem.objective_name, band=problem.band, target=problem.target,
                      nfev=nfev, seconds=time.perf_counter() - started, method=method,
-                     pole_margin=problem.pole_margin, K=problem.K, J_search=J_search)
+                     pole_margin=problem.pole_margin, K=problem.K, J_search=J_search,
+                     max_out_of_band_db=problem.max_out_of_band_db, out_of_band_db=problem.out_of_band_db(filt))
 
 
 def fit_multirate(target, band, *, order=1, rate_ratio=2, T=1e-3, seed=0, hold_aware=False, K=K_DEFAULT,
-                  pole_margin=POLE_MARGIN_DEFAULT, progress=False, **gspo_options):
+                  pole_margin=POLE_MARGIN_DEFAULT, max_out_of_band_db=None, progress=False, **gspo_options):
     """Fit a multirate filter of order ``n`` to ``target`` on ``band`` with GSPO, then polish.
 
     Parameters
@@ -403,6 +467,11 @@ def fit_multirate(target, band, *, order=1, rate_ratio=2, T=1e-3, seed=0, hold_a
         Number of log-spaced grid frequencies.
     pole_margin : float
         Every fast-rate pole lies within radius ``1 - pole_margin``.
+    max_out_of_band_db : float, optional
+        Between the band's top and the fast Nyquist the gain may exceed the target's by this much [dB],
+        checked at ``K`` log-spaced points and at the frequency of every pole up there (where a lightly
+        damped pair peaks); the squared excess is added to the search's ``J`` (the reported errors stay
+        those of the band). Costs about 2x the fit time. ``None``: no limit, as in the paper.
     progress : bool
         Show one updating progress line on stderr.
     **gspo_options
@@ -421,7 +490,7 @@ def fit_multirate(target, band, *, order=1, rate_ratio=2, T=1e-3, seed=0, hold_a
     """
     started = time.perf_counter()
     problem = FitProblem(target, band, order=order, rate_ratio=rate_ratio, T=T, hold_aware=hold_aware,
-                         K=K, pole_margin=pole_margin)
+                         K=K, pole_margin=pole_margin, max_out_of_band_db=max_out_of_band_db)
     dim = problem.search_bounds.shape[0]
     options = {**GSPO_DEFAULTS, "swarm": 20 * dim, "max_iter": 150 * dim, **gspo_options}
     line = None
