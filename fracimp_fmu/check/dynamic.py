@@ -330,6 +330,11 @@ def _two_instances(p, case):
                                    "they give alone, bit for bit")]
 
 
+def _call_failed(p, case, call, status, what=None):
+    """The finding of an FMI ``call`` that returned ``status`` (not OK), with the FMU's log."""
+    return [_finding(case, "fail", f"{what or call} returned {p.host.STATUS[status]}; log: {p.messages()}", call)]
+
+
 def _state(p, case, serialize):
     n, k = 60, 30
     first = p.new("state")
@@ -337,29 +342,25 @@ def _state(p, case, serialize):
     p.run(first, 0, k)
     status, state = first.call("getFMUstate")
     if status:
-        return [_finding(case, "fail", f"fmi2GetFMUstate returned {p.host.STATUS[status]}; log: {p.messages()}",
-                         "fmi2GetFMUstate")]
+        return _call_failed(p, case, "fmi2GetFMUstate", status)
     reference = p.run(first, k, n)
     if not serialize:
         status = first.call("setFMUstate", state)[0]
         if status:
-            return [_finding(case, "fail", f"fmi2SetFMUstate returned {p.host.STATUS[status]}; log: "
-                                           f"{p.messages()}", "fmi2SetFMUstate")]
+            return _call_failed(p, case, "fmi2SetFMUstate", status)
         again = p.run(first, k, n)
         what = "restored into the same instance"
     else:
         status, blob = first.call("serializeFMUstate", state)
         if status:
-            return [_finding(case, "fail", f"fmi2SerializeFMUstate returned {p.host.STATUS[status]}; log: "
-                                           f"{p.messages()}", "fmi2SerializeFMUstate")]
+            return _call_failed(p, case, "fmi2SerializeFMUstate", status)
         fresh = p.new("fresh")
         p.init(fresh)
         status, state2 = fresh.call("deSerializeFMUstate", blob)
         if not status:
             status = fresh.call("setFMUstate", state2)[0]
         if status:
-            return [_finding(case, "fail", f"fmi2DeSerializeFMUstate/fmi2SetFMUstate returned "
-                                           f"{p.host.STATUS[status]}; log: {p.messages()}", "fmi2DeSerializeFMUstate")]
+            return _call_failed(p, case, "fmi2DeSerializeFMUstate", status, "fmi2DeSerializeFMUstate/fmi2SetFMUstate")
         again = p.run(fresh, k, n)
         fresh.call("freeFMUstate", state2)
         fresh.free()

@@ -306,16 +306,16 @@ class DobPowerAssist(MultirateCore):
         Bc[0] = [(Bn - Mn / tau) / tau, -1.0 / tau]
         if n >= 2:
             Bc[1, 0] = Mn / tau**2  # e_1 = w + (M_n/tau) v feeds e_2
-        self._qi_phi, self._qi_gam, Ia, Ib = _zoh(Ac, Bc, h, average=True)
+        phi_q, gam_q, Ia, Ib = _zoh(Ac, Bc, h, average=True)
         c = np.zeros(n)
         c[-1] = 1.0
         # Output: the mean over the tick, not the value at its start. The start value weighs the decaying
         # response to each step of v by a left Riemann sum, which overstates the M_n s term by
         # h/(2 tau_q) (2.5 % of M_n with the defaults: the assisted admittance would be 1 dB off at 1 Hz).
-        self._qi_c = c @ Ia
-        self._qi_d = c @ Ib + np.array([Mn / tau if n == 1 else 0.0, 0.0])  # biproper only for one lag
-        self._qi_out = (self._qi_c.tolist(), self._qi_d.tolist())  # the same, as floats for the tick
-        self._qi_step = (self._qi_phi.tolist(), self._qi_gam.tolist())
+        d = c @ Ib + np.array([Mn / tau if n == 1 else 0.0, 0.0])  # biproper only for one lag
+        # As floats for the tick (see TickFilter): output (c, d) and step (phi, gamma).
+        self._qi_out = ((c @ Ia).tolist(), d.tolist())
+        self._qi_step = (phi_q.tolist(), gam_q.tolist())
         phi = self.q - n
         if phi == 0.0:
             self._qf = None
@@ -341,9 +341,8 @@ class DobPowerAssist(MultirateCore):
         else:
             Ac = np.array([[-damping / Mm]])
             Bc = np.array([[1.0 / Mm]])
-        self._pm_phi, self._pm_gam = _zoh(Ac, Bc, h)
-        self._pm_gam = self._pm_gam[:, 0]
-        self._pm_step = (self._pm_phi.tolist(), self._pm_gam.tolist())  # as floats for the tick
+        phi_m, gam_m = _zoh(Ac, Bc, h)
+        self._pm_step = (phi_m.tolist(), gam_m[:, 0].tolist())  # as floats for the tick
         if Km > 0 and _fractional(r):
             filt = int_filter if int_filter is not None else _integrator_fit(
                 r, band, self.order, self.T_in, self.rate_ratio)
@@ -356,9 +355,9 @@ class DobPowerAssist(MultirateCore):
         state["primed"] = np.zeros(1, dtype=np.int64)  # 1 once a first position sample is held
         state["x_prev"] = np.zeros(1)  # last position sample [m]
         state["v"] = np.zeros(2)  # mean velocities of the last two input periods [m/s], newest first
-        state["qi"] = np.zeros(self._qi_phi.shape[0])  # Q_int (P_n^-1 v - F_m) states [N]
+        state["qi"] = np.zeros(len(self._qi_step[0]))  # Q_int (P_n^-1 v - F_m) states [N]
         state["F_hist"] = np.zeros(self.rate_ratio + 1)  # last rate_ratio + 1 motor forces [N], newest first
-        state["pm"] = np.zeros(self._pm_phi.shape[0])  # P_M states: v_ref [m/s] (, model position [m])
+        state["pm"] = np.zeros(len(self._pm_step[0]))  # P_M states: v_ref [m/s] (, model position [m])
         if self._qf is not None:
             state["e_mean"] = np.zeros(2)  # [running sum of Q_int (...) this input period, mean of the last]
         for f in (self._qf, self._int):
