@@ -81,6 +81,21 @@ def test_tickfilter_matches_multirate_simulate_and_lifted_block():
     np.testing.assert_allclose(out, ref, rtol=1e-12, atol=1e-15)
 
 
+@pytest.mark.parametrize("n", [0, 1, 3, 20], ids=["gain", "first-order", "third-order", "long-fallback"])
+def test_tickfilter_of_any_order_matches_multirate_simulate(n):
+    # Short filters run compiled straight-line code, long ones (> 32 coefficients) the sum form.
+    rng = np.random.default_rng(3 + n)
+    den = np.zeros(2 * n + 1)
+    den[0] = 1.0
+    den[1:3] = [-0.3, 0.05][: 2 * n]
+    filt = MultirateFilter(rng.uniform(-1, 1, n + 1), den, rate_ratio=2, T=1e-3, scale=1.5)
+    u = rng.standard_normal(60)
+    tf, st = TickFilter("f", filt), {}
+    tf.init_state(st)
+    ticks = [tf.tick(st, k % 2 == 0, u[k // 2]) for k in range(2 * u.size)]
+    np.testing.assert_allclose(ticks, filt.simulate(u), rtol=1e-12, atol=1e-14)
+
+
 def test_single_rate_filter_embeds_exactly_at_rate_ratio():
     single = MultirateFilter([0.3, -0.1, 0.05], [1.0, -0.9, 0.2], rate_ratio=1, T=1e-3, scale=2.0)
     emb = _as_multirate(single, 3)

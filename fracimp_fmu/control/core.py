@@ -1,16 +1,21 @@
 """Base of the controller cores: fast ticks, held outputs and an explicit, copyable state.
 
-A core is pure numpy. Its whole state (filter memories, tick counter, held inputs and outputs) lives in
-one ``dict`` of numpy arrays so that an FMU can save, restore and serialise it bit-exactly.
+A core's whole state (filter memories, tick counter, held inputs and outputs) lives in one ``dict`` of
+flat lists of Python floats (ints for counters), so that an FMU can save, restore and serialise it
+bit-exactly (:meth:`MultirateCore.get_state` gives it as numpy arrays). Lists, not arrays, because a tick
+is a few dozen multiply-adds on vectors of length 1-6: numpy costs about a microsecond per indexing,
+slicing or call on arrays this small (more with a multithreaded BLAS on a busy machine), float arithmetic
+tens of nanoseconds, and a controller FMU runs thousands of ticks per simulated second.
 """
 
+import math
 from dataclasses import dataclass
 from operator import mul
 
 import numpy as np
 
 from ..checks import finite, integer_at_least, positive
-from .ticks import ticks_in
+from .ticks import TICK_TOL
 
 __all__ = ["MultirateCore", "Param", "Port", "TickFilter"]
 
@@ -45,6 +50,9 @@ class TickFilter:
 
     Its memories live in a state dict owned by the core (keys ``<name>.u``, ``<name>.y``), so the core's
     state round trip covers them. Output at tick ``k`` equals ``MultirateFilter.simulate`` sample ``k``.
+
+    ``tick(state, sample, u=0.0)`` advances one fast tick (on a slow tick, ``sample`` is true and ``u`` is the
+    new input sample) and returns the output; it is compiled per filter (:func:`_compile_tick`).
     """
 
     def __init__(self, name, filt):
@@ -53,26 +61,61 @@ class TickFilter:
         self.den_tail = np.array(filt.den[1:], dtype=float)
         self.scale = float(filt.scale)
         self.filter = filt
-        # The tick runs on Python floats: numpy calls on arrays this small cost microseconds each
-        # (more with a multithreaded BLAS on a busy machine), float arithmetic tens of nanoseconds.
         self._keys = (name + ".u", name + ".y")
-        self._num, self._den_tail = self.num.tolist(), self.den_tail.tolist()
+        self.tick = _compile_tick(self._keys, self.num.tolist(), self.den_tail.tolist(), self.scale)
 
     def init_state(self, state):
-        state[self._keys[0]] = np.zeros(self.num.size)  # slow input history, newest first
-        state[self._keys[1]] = np.zeros(self.den_tail.size)  # raw fast output history, newest first
+        state[self._keys[0]] = [0.0] * self.num.size  # slow input history, newest first
+        state[self._keys[1]] = [0.0] * self.den_tail.size  # raw fast output history, newest first
 
-    def tick(self, state, sample, u=0.0):
-        """Advance one fast tick; on a slow tick, ``u`` is the new input sample. Returns the output."""
-        uh, yh = state[self._keys[0]], state[self._keys[1]]
-        if sample:
-            uh[1:] = uh[:-1]
-            uh[0] = u
-        y = sum(map(mul, self._num, uh.tolist())) - sum(map(mul, self._den_tail, yh.tolist()))
-        if yh.size:
-            yh[1:] = yh[:-1]
-            yh[0] = y
-        return self.scale * y
+
+# Longest filter (coefficients) compiled to straight-line code; longer ones (Grünwald-Letnikov memories of
+# thousands of samples) would overflow the compiler and gain nothing: there sum(map(mul)) is the fast form.
+_UNROLL_MAX = 32
+
+
+def _compile_tick(keys, num, den_tail, scale):
+    """``TickFilter.tick`` for these coefficients.
+
+    Up to :data:`_UNROLL_MAX` coefficients it is straight-line Python (exec'd once per filter): the sums of
+    products are written out term by term and added left to right as ``sum(map(mul, ...))`` adds them, so
+    the result is the same (to the bit, but for the sign of a zero sum); a fitted filter has 4-10 coefficients, and the unrolled form costs a
+    third as much per tick. The coefficients are names in the function's globals, never printed floats.
+    """
+    ku, ky = keys
+    if len(num) + len(den_tail) > _UNROLL_MAX:
+        def tick(state, sample, u=0.0):
+            uh, yh = state[ku], state[ky]
+            if sample:
+                uh.insert(0, u)
+                uh.pop()
+            y = sum(map(mul, num, uh)) - sum(map(mul, den_tail, yh))
+            if yh:
+                yh.insert(0, y)
+                yh.pop()
+            return scale * y
+        return tick
+    b = [f"b{i}" for i in range(len(num))]
+    a = [f"a{i}" for i in range(len(den_tail))]
+    u = [f"u{i}" for i in range(len(num))]
+    y = [f"y{i}" for i in range(len(den_tail))]
+    lines = ["def tick(state, sample, u=0.0):",
+             f"    uh = state[{ku!r}]",
+             "    if sample:",
+             "        uh.insert(0, u)",
+             "        uh.pop()",
+             f"    {', '.join(u)}, = uh",
+             f"    y = {' + '.join(f'{c} * {v}' for c, v in zip(b, u))}"]
+    if den_tail:
+        lines += [f"    yh = state[{ky!r}]",
+                  f"    {', '.join(y)}, = yh",
+                  f"    y = y - ({' + '.join(f'{c} * {v}' for c, v in zip(a, y))})",
+                  "    yh.insert(0, y)",
+                  "    yh.pop()"]
+    lines.append("    return scale * y")
+    namespace = {"scale": scale, **dict(zip(b, num)), **dict(zip(a, den_tail))}
+    exec(compile("\n".join(lines) + "\n", f"<TickFilter {ku[:-2]}>", "exec"), namespace)
+    return namespace["tick"]
 
 
 class MultirateCore:
@@ -95,6 +138,7 @@ class MultirateCore:
 
     INPUTS: tuple = ()
     OUTPUTS: tuple = ()
+    INTEGER_STATE = frozenset({"k"})  # state keys that hold counters (int64 in get_state)
     PARAMETERS: tuple = (
         Param("T_in", 1e-3, "s", "input sampling period", "(0, inf)"),
         Param("rate_ratio", 2, "1", "output ticks per input sample", ">= 1", int),
@@ -118,16 +162,16 @@ class MultirateCore:
     def reset(self):
         """Return to the initial state (as freshly constructed)."""
         self.state = {
-            "k": np.zeros(1, dtype=np.int64),  # next tick to run
-            "u": np.zeros(len(self.inputs)),  # inputs held since the last slow tick
-            "y": np.zeros(len(self.outputs)),  # outputs of the last tick
+            "k": [0],  # next tick to run
+            "u": [0.0] * len(self.INPUTS),  # inputs held since the last slow tick
+            "y": [0.0] * len(self.OUTPUTS),  # outputs of the last tick
         }
         self._init_state(self.state)
 
     @property
     def tick(self):
         """Index of the next tick to run."""
-        return int(self.state["k"][0])
+        return self.state["k"][0]
 
     @property
     def time(self):
@@ -135,45 +179,57 @@ class MultirateCore:
         return self.t0 + self.tick * self.fast_period
 
     def output(self, name):
-        return float(self.state["y"][self.outputs.index(name)])
+        return self.state["y"][self.outputs.index(name)]
+
+    def output_values(self):
+        """The outputs of the last tick, in the order of ``outputs`` (a new list)."""
+        return self.state["y"][:]
 
     def step(self, t, h, u):
         """Run the ticks in ``[t, t + h)`` with inputs ``u`` (sequence in the order of ``inputs``).
 
         The first tick run must be the next tick due: a step that skips or repeats ticks raises
-        ``ValueError``. Returns the held outputs after the step.
+        ``ValueError``. Returns the held outputs after the step (a new list).
         """
-        ticks = ticks_in(t, h, self.t0, self.fast_period)
-        if len(ticks) and ticks.start != self.tick:
+        # ticks.ticks_in, inlined: this runs at every communication step.
+        t0, fast = self.t0, self.fast_period
+        first = math.ceil((t - t0) / fast - TICK_TOL)
+        end = math.ceil((t + h - t0) / fast - TICK_TOL)
+        st = self.state
+        k_next = st["k"]
+        if end > first and first != k_next[0]:
             raise ValueError(
-                f"step from t = {t!r} s starts at tick {ticks.start}, but the next tick due is "
+                f"step from t = {t!r} s starts at tick {first}, but the next tick due is "
                 f"{self.tick} (t = {self.time!r} s): steps must follow each other"
             )
-        st = self.state
-        held, y, k_next = st["u"], st["y"], st["k"]
-        for k in ticks:
-            sample = k % self.rate_ratio == 0
+        held, y, m = st["u"], st["y"], self.rate_ratio
+        for k in range(first, end):
+            sample = k % m == 0
             if sample:
                 held[:] = u
             y[:] = self._tick(sample, held)
             k_next[0] = k + 1
-        return y.copy()
+        return y[:]
 
     def get_state(self):
-        """Deep copy of the whole state."""
-        return {key: value.copy() for key, value in self.state.items()}
+        """Deep copy of the whole state, as numpy arrays (int64 for counters, float64 otherwise)."""
+        return {key: np.array(value, dtype=np.int64 if key in self.INTEGER_STATE else float)
+                for key, value in self.state.items()}
 
     def set_state(self, state):
         """Restore a state from :meth:`get_state` (keys, shapes and dtypes must match)."""
-        if set(state) != set(self.state):
-            raise ValueError(f"state keys {sorted(state)} do not match {sorted(self.state)}")
+        reference = self.get_state()
+        if set(state) != set(reference):
+            raise ValueError(f"state keys {sorted(state)} do not match {sorted(reference)}")
         for key, value in state.items():
             value = np.asarray(value)
-            ref = self.state[key]
+            ref = reference[key]
             if value.shape != ref.shape or value.dtype != ref.dtype:
                 raise ValueError(f"state[{key!r}] has shape/dtype {value.shape}/{value.dtype}, "
                                  f"expected {ref.shape}/{ref.dtype}")
-        self.state = {key: np.array(value, copy=True) for key, value in state.items()}
+        # In place: blocks may hold on to their lists.
+        for key, value in state.items():
+            self.state[key][:] = np.asarray(value).tolist()
 
     def _init_state(self, state):
         raise NotImplementedError

@@ -277,6 +277,7 @@ class DobPowerAssist(MultirateCore):
               "(f_low, rate_ratio/(2 T_in)]"),
         Param("order", ORDER, "1", "order of the multirate filters of the fractional parts", ">= 1", int),
     )
+    INTEGER_STATE = MultirateCore.INTEGER_STATE | {"primed"}
 
     def __init__(self, M_n=0.5, B_n=1.0, A=100.0, tau_q=0.01, q=1.0, M_m=0.1, B_m=0.2, K_m=0.0, r_m=0.5,
                  T_in=1e-3, rate_ratio=2, f_low=F_LOW, f_high=F_HIGH, order=ORDER, t0=0.0, *,
@@ -352,14 +353,14 @@ class DobPowerAssist(MultirateCore):
         self.int_filter = self._int.filter if self._int is not None else None
 
     def _init_state(self, state):
-        state["primed"] = np.zeros(1, dtype=np.int64)  # 1 once a first position sample is held
-        state["x_prev"] = np.zeros(1)  # last position sample [m]
-        state["v"] = np.zeros(2)  # mean velocities of the last two input periods [m/s], newest first
-        state["qi"] = np.zeros(len(self._qi_step[0]))  # Q_int (P_n^-1 v - F_m) states [N]
-        state["F_hist"] = np.zeros(self.rate_ratio + 1)  # last rate_ratio + 1 motor forces [N], newest first
-        state["pm"] = np.zeros(len(self._pm_step[0]))  # P_M states: v_ref [m/s] (, model position [m])
+        state["primed"] = [0]  # 1 once a first position sample is held
+        state["x_prev"] = [0.0]  # last position sample [m]
+        state["v"] = [0.0, 0.0]  # mean velocities of the last two input periods [m/s], newest first
+        state["qi"] = [0.0] * len(self._qi_step[0])  # Q_int (P_n^-1 v - F_m) states [N]
+        state["F_hist"] = [0.0] * (self.rate_ratio + 1)  # last rate_ratio + 1 motor forces [N], newest first
+        state["pm"] = [0.0] * len(self._pm_step[0])  # P_M states: v_ref [m/s] (, model position [m])
         if self._qf is not None:
-            state["e_mean"] = np.zeros(2)  # [running sum of Q_int (...) this input period, mean of the last]
+            state["e_mean"] = [0.0, 0.0]  # [running sum of Q_int (...) this input period, mean of the last]
         for f in (self._qf, self._int):
             if f is not None:
                 f.init_state(state)
@@ -375,21 +376,19 @@ class DobPowerAssist(MultirateCore):
             st["x_prev"][0] = u[0]
         # The velocity T_in before the middle of this tick (linear interpolation of the period means):
         # the same lag at every tick, so v moves as smoothly as v_ref does (no ripple at 1/T_in).
-        v_new, v_old = vbar.tolist()
-        v = v_new + self._c_v[int(st["k"][0]) % self.rate_ratio] * (v_new - v_old)
+        v_new, v_old = vbar
+        v = v_new + self._c_v[st["k"][0] % self.rate_ratio] * (v_new - v_old)
         pm = st["pm"]
-        v_ref = float(pm[0])
+        v_ref = pm[0]
         F_m = self.A * (v_ref - v)
         # The DOB compares v with the force that caused it: v (a difference over the last input period,
         # then held) lags the tick by T_in on average, and a force acts from the tick after the one that
         # computed it, so the force enters delayed by T_in + T_fast.
         hist = st["F_hist"]
-        F_old = float(hist[-1])
-        hist[1:] = hist[:-1]
-        hist[0] = F_m
-        # Float arithmetic on these tiny systems (see TickFilter): numpy calls would cost microseconds each.
+        F_old = hist.pop()
+        hist.insert(0, F_m)
         qi = st["qi"]
-        x = qi.tolist()
+        x = qi[:]
         (c, (d_v, d_F)), (phi, gam) = self._qi_out, self._qi_step
         e = sum(map(mul, c, x)) + (d_v * v + d_F * F_old)  # mean of Q_int (P_n^-1 v - F_m) over this tick
         qi[:] = [sum(map(mul, row, x)) + (g_v * v + g_F * F_old) for row, (g_v, g_F) in zip(phi, gam)]
@@ -403,6 +402,6 @@ class DobPowerAssist(MultirateCore):
             acc[0] += e
             f_hat = self._qf.tick(st, sample, acc[1])
         drive = f_hat - (self.K_m * self._int.tick(st, sample, v_ref) if self._int is not None else 0.0)
-        x = pm.tolist()
+        x = pm[:]
         pm[:] = [sum(map(mul, row, x)) + g * drive for row, g in zip(*self._pm_step)]
         return F_m, f_hat, v, v_ref

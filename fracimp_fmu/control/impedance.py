@@ -52,23 +52,27 @@ def derivative_filter(f_d, T):
 
 
 class _Biquad:
-    """Direct-form-II realisation of the :func:`derivative_filter` bank, memory in a core's state dict."""
+    """Direct-form-II realisation of the derivative rows ``s H``, ``s^2 H`` of :func:`derivative_filter`,
+    memory in a core's state dict."""
 
     def __init__(self, name, num, den):
         self.key, self.num, self.a = name, num, den[1:]
         self._a1, self._a2 = float(den[1]), float(den[2])
-        self._rows = [tuple(row) for row in np.asarray(num, dtype=float).tolist()]
+        self._dc = 1.0 + float(self.a.sum())  # A(1): the memory of a constant input u0 is u0 / A(1)
+        (_, _, _), (self._v0, self._v1, self._v2), (self._c0, self._c1, self._c2) = \
+            np.asarray(num, dtype=float).tolist()
 
     def init_state(self, state, u0=0.0):
         # Memory at the steady state of a constant input u0 (bumpless start at any position).
-        state[self.key] = np.full(2, u0 / (1.0 + self.a.sum()))
+        state[self.key] = [u0 / self._dc] * 2
 
     def __call__(self, state, u):
+        """``(s H u, s^2 H u)`` after the sample ``u``."""
         wh = state[self.key]
-        w1, w2 = wh.tolist()  # float arithmetic: see TickFilter
+        w1, w2 = wh
         w = u - (self._a1 * w1 + self._a2 * w2)
         wh[0], wh[1] = w, w1
-        return [n0 * w + (n1 * w1 + n2 * w2) for n0, n1, n2 in self._rows]  # [H u, s H u, s^2 H u]
+        return self._v0 * w + (self._v1 * w1 + self._v2 * w2), self._c0 * w + (self._c1 * w1 + self._c2 * w2)
 
 
 def _as_multirate(filt, m):
@@ -248,8 +252,8 @@ class FractionalImpedance(MultirateCore):
         return {p.name: getattr(self, p.name) for p in self.PARAMETERS}
 
     def _init_state(self, state):
-        state["xref"] = np.zeros(2)  # [x_ref, v_ref at the previous input tick]
-        state["hold"] = np.zeros(3)  # [F_slow, v_est, e_v] held between input ticks
+        state["xref"] = [0.0, 0.0]  # [x_ref, v_ref at the previous input tick]
+        state["hold"] = [0.0, 0.0, 0.0]  # [F_slow, v_est, e_v] held between input ticks
         self._de.init_state(state)
         self._dr.init_state(state)
         if self._Ir is not None:
@@ -258,7 +262,7 @@ class FractionalImpedance(MultirateCore):
     def _tick(self, sample, u):
         st = self.state
         if sample:
-            x, v_ref = float(u[0]), float(u[1])
+            x, v_ref = u
             xr = st["xref"]
             if st["k"][0] == 0:
                 xr[0] = x  # anchor the reference at the first sample: no initial spring force
@@ -267,15 +271,15 @@ class FractionalImpedance(MultirateCore):
                 xr[0] += 0.5 * self.T_in * (v_ref + xr[1])  # Tustin integral of v_ref
             xr[1] = v_ref
             e_x = xr[0] - x
-            _, e_v, e_a = self._de(st, e_x)
-            _, v_r, a_r = self._dr(st, xr[0])
+            e_v, e_a = self._de(st, e_x)
+            v_r, a_r = self._dr(st, xr[0])
             F = self.J_n * a_r + self.B_n * v_r + self.M_d * e_a + self.B_d * e_v  # (J_n s + B_n) v_ref + ...
             if self.r == 1.0:
                 F += self.K_d * e_x  # exact I_1: K_d (x_ref - x)
             elif self.r == 0.0:
                 F += self.K_d * e_v
             st["hold"][:] = (F, v_r - e_v, e_v)
-        F, v_est, e_v = st["hold"].tolist()
+        F, v_est, e_v = st["hold"]
         if self._Ir is not None:
             F = F + self.K_d * self._Ir.tick(st, sample, e_v)  # Eq. 9: K_d I_r (v_ref - v), fast rate
         return F, v_est

@@ -66,7 +66,7 @@ def simulate_loop(controller, plant, F_h, stop_time, *, h_plant=1e-4, h_ctrl=Non
     x = np.zeros(n)
     v = np.zeros(n)
     f_h = np.zeros(n)
-    published = pending = controller.state["y"].copy()
+    published = pending = controller.output_values()
     i_fm = names.index("F_m")
     has_vref = "v_ref" in controller.inputs
     for i in range(n):

@@ -60,25 +60,36 @@ class MotorPlant:
         self.reset()
 
     def reset(self):
-        self.state = {"xv": np.array([self.x0, self.v0])}
+        self.state = {"xv": [self.x0, self.v0]}  # Python floats: see core.py
 
     @property
     def x(self):
-        return float(self.state["xv"][0])
+        return self.state["xv"][0]
 
     @property
     def v(self):
-        return float(self.state["xv"][1])
+        return self.state["xv"][1]
+
+    def output_values(self):
+        """``[x, v]`` (a new list), in the order of ``outputs``."""
+        return self.state["xv"][:]
 
     def step(self, h, F_m, F_h):
-        """Advance ``h`` seconds with both forces [N] held; returns ``(x, v)``."""
+        """Advance ``h`` seconds with both forces [N] held; returns ``[x, v]`` (a new list)."""
         xv = self.state["xv"]
-        x, v = zoh_step(self.M, self.B, h, float(xv[0]), float(xv[1]), F_m + F_h)
-        xv[0], xv[1] = x, v  # element by element: a slice assignment costs several times more
-        return x, v
+        xv[:] = zoh_step(self.M, self.B, h, xv[0], xv[1], F_m + F_h)
+        return xv[:]
 
     def get_state(self):
-        return {key: value.copy() for key, value in self.state.items()}
+        return {key: np.array(value, dtype=float) for key, value in self.state.items()}
 
     def set_state(self, state):
-        self.state = {key: np.array(value, dtype=float, copy=True) for key, value in state.items()}
+        if set(state) != set(self.state):
+            raise ValueError(f"state keys {sorted(state)} do not match {sorted(self.state)}")
+        for key, value in state.items():
+            value = np.asarray(value)
+            if value.shape != (len(self.state[key]),) or value.dtype != float:
+                raise ValueError(f"state[{key!r}] has shape/dtype {value.shape}/{value.dtype}, "
+                                 f"expected ({len(self.state[key])},)/float64")
+        for key, value in state.items():
+            self.state[key][:] = np.asarray(value).tolist()

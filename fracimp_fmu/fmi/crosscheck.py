@@ -54,17 +54,13 @@ def reference_run(slave, stop_time=STOP_TIME):
     multirate = isinstance(core_cls, type) and issubclass(core_cls, MultirateCore)
     core = core_cls(t0=0.0) if multirate else core_cls()
     out_names = [p.name for p in core_cls.OUTPUTS]
-
-    def outputs():
-        return core.state["y"].tolist() if multirate else [float(getattr(core, name)) for name in out_names]
-
-    rows = [outputs()]
+    rows = [core.output_values()]
     for k in range(n):
         if multirate:
             core.step(t[k], step, u[k])
         else:
             core.step(step, *u[k])
-        rows.append(outputs())
+        rows.append(core.output_values())
     inputs = np.array([tuple(r) for r in np.column_stack([t, u])],
                       dtype=[("time", float)] + [(name, float) for name in in_names])
     reference = np.array([(tk, *r) for tk, r in zip(t, rows)],

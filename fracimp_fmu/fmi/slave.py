@@ -29,8 +29,11 @@ import inspect
 import json
 import math
 import sys
+from math import isfinite
+from operator import itemgetter
 
 from ..control.core import TickFilter
+from . import fastpath
 from .state import StateFormatError, from_bytes, to_bytes
 from .variables import FILTERS, core_variables, is_multirate
 
@@ -102,8 +105,12 @@ class CoreSlave(Fmi2Slave):
         self._multirate = is_multirate(cls.core)
         self._inputs = tuple(cls.core.INPUTS)
         self._input_names = tuple(p.name for p in self._inputs)
+        # Input values in the order of the core's INPUTS, as a tuple, from the values by name.
+        self._get_inputs = (itemgetter(*self._input_names) if len(self._input_names) > 1
+                            else lambda values, names=self._input_names: tuple(values[n] for n in names))
         self._output_index = {p.name: i for i, p in enumerate(cls.core.OUTPUTS)}
         self._by_vr = {}
+        self._y = None  # outputs of the running core (a list), None before fmi2ExitInitializationMode
         self._values = {s.name: s.start for s in self._specs if s.causality in ("input", "parameter")}
         self._phase = INSTANTIATED
         self._error = None  # a kept error: every doStep reports it until reset
@@ -125,6 +132,11 @@ class CoreSlave(Fmi2Slave):
             )
             self.register_variable(var)
             self._by_vr[var.value_reference] = spec
+        # The hot paths of fmi2SetReal/fmi2GetReal: value reference -> input name / output index.
+        self._real_inputs = {vr: s.name for vr, s in self._by_vr.items() if s.causality == "input" and s.type == "Real"}
+        self._real_outputs = {vr: self._output_index[s.name] for vr, s in self._by_vr.items()
+                              if s.name in self._output_index and s.type == "Real"}
+        fastpath.offer(self)  # the loader's fast path calls do_step, set_real and get_real directly
 
     # ------------------------------------------------------------------ class-level facts (build time)
     @classmethod
@@ -189,13 +201,10 @@ class CoreSlave(Fmi2Slave):
         return self._preview[1]
 
     def _read(self, spec):
-        # The hot path of fmi2GetReal (an output of the running core) comes first and costs little.
         index = self._output_index.get(spec.name)
         if index is not None:
-            core = self._core if self._core is not None else self._current_core()
-            if core is None:
-                return math.nan
-            return core.state["y"][index] if self._multirate else getattr(core, spec.name)
+            core = self._current_core()
+            return math.nan if core is None else core.output_values()[index]
         if spec.causality in ("input", "parameter"):
             return self._values[spec.name]
         core = self._current_core()
@@ -247,6 +256,13 @@ class CoreSlave(Fmi2Slave):
             self._internal(f"fmi2Set{fmi_type}", e)
 
     def get_real(self, vrs):
+        y = self._y
+        if y is not None:  # the hot path: outputs of the running core
+            outputs = self._real_outputs
+            try:
+                return [y[outputs[vr]] for vr in vrs]
+            except Exception:  # not only outputs: _get_many says which is wrong
+                pass
         return self._get_many(vrs, "Real")
 
     def get_integer(self, vrs):
@@ -259,6 +275,19 @@ class CoreSlave(Fmi2Slave):
         return self._get_many(vrs, "String")
 
     def set_real(self, vrs, values):
+        if self._phase != TERMINATED:  # the hot path: inputs, until the first other reference
+            inputs, store = self._real_inputs, self._values
+            for i, vr in enumerate(vrs):
+                name = inputs.get(vr)
+                if name is None:
+                    break
+                try:
+                    store[name] = float(values[i])
+                except Exception:
+                    break
+            else:
+                return
+            vrs, values = vrs[i:], values[i:]
         self._set_many(vrs, values, "Real")
 
     def set_integer(self, vrs, values):
@@ -306,6 +335,7 @@ class CoreSlave(Fmi2Slave):
                 preview = self._preview[1] if self._preview[0] == key else None  # never stepped: reuse it
                 self._core = preview if preview is not None else self._make_core()
                 self._core_key = key
+                self._y = self._core.output_values()
             except ValueError as e:  # the cores' checks name the parameter and its allowed range
                 self._fail(f"fmi2ExitInitializationMode: invalid parameter: {e}")
             except Exception as e:
@@ -324,42 +354,40 @@ class CoreSlave(Fmi2Slave):
 
     def do_step(self, current_time, step_size):
         """``fmi2DoStep``: True -> fmi2OK; False -> fmi2Discard (the step was not taken, see module doc)."""
+        # One frame and a few comparisons for a good step (it runs thousands of times per simulated
+        # second); every message is built only on an error.
+        t, h = current_time, step_size
         try:
-            return self._do_step(current_time, step_size)
-        except BaseException as e:
-            self._internal("fmi2DoStep", e)
-            return False
-
-    def _do_step(self, t, h):
-        # The checks are ordered so that a good step costs a few comparisons; messages only on errors.
-        if self._phase != STEP or self._error is not None:
-            return self._refuse(t, h)
-        if not (h >= 0.0 and math.isfinite(t) and math.isfinite(h)):
-            return self._refuse(t, h, "the time must be finite and the step size finite and >= 0")
-        t_next = self._t_next
-        if t != t_next and abs(t - t_next) > _CONTINUITY_TOL * self._h_prev \
-                and abs(t - t_next) > 8 * math.ulp(t_next):
-            return self._refuse(t, h, f"the step must start where the last one ended, at t = {t_next!r} s "
-                                      f"(or at a restored FMU state)")
-        values = self._values
-        u = [values[name] for name in self._input_names]
-        if not all(map(math.isfinite, u)):
-            p, value = next((p, v) for p, v in zip(self._inputs, u) if not math.isfinite(v))
-            return self._refuse(t, h, f"input {p.name} = {value!r} [{p.unit}] is outside the allowed range "
-                                      f"(-inf, inf) (it must be finite)")
-        core = self._core
-        try:  # both kinds of core return their outputs after the step
-            y = core.step(t, h, u).tolist() if self._multirate else core.step(h, *u)
-        except ValueError as e:  # the core refuses before it changes anything
-            return self._refuse(t, h, str(e))
-        self._t_next = t + h
-        self._h_prev = h
-        if not all(map(math.isfinite, y)):
-            p, value = next((p, v) for p, v in zip(core.OUTPUTS, y) if not math.isfinite(v))
+            if self._phase != STEP or self._error is not None:
+                return self._refuse(t, h)
+            if not (h >= 0.0 and isfinite(t) and isfinite(h)):
+                return self._refuse(t, h, "the time must be finite and the step size finite and >= 0")
+            t_next = self._t_next
+            if t != t_next and abs(t - t_next) > _CONTINUITY_TOL * self._h_prev \
+                    and abs(t - t_next) > 8 * math.ulp(t_next):
+                return self._refuse(t, h, f"the step must start where the last one ended, at t = {t_next!r} s "
+                                          f"(or at a restored FMU state)")
+            u = self._get_inputs(self._values)
+            if not all(map(isfinite, u)):
+                p, value = next((p, v) for p, v in zip(self._inputs, u) if not isfinite(v))
+                return self._refuse(t, h, f"input {p.name} = {value!r} [{p.unit}] is outside the allowed range "
+                                          f"(-inf, inf) (it must be finite)")
+            try:  # both kinds of core return their outputs after the step (a new list)
+                y = self._core.step(t, h, u) if self._multirate else self._core.step(h, *u)
+            except ValueError as e:  # the core refuses before it changes anything
+                return self._refuse(t, h, str(e))
+            self._t_next = t + h
+            self._h_prev = h
+            self._y = y
+            if all(map(isfinite, y)):
+                return True
+            p, value = next((p, v) for p, v in zip(self._core.OUTPUTS, y) if not isfinite(v))
             self._fail(f"{_call(t, h)}: output {p.name} became {value!r}: the model diverged "
                        f"(unstable loop or filter)")
             return False
-        return True
+        except BaseException as e:
+            self._internal("fmi2DoStep", e)
+            return False
 
     def _refuse(self, t, h, reason=None):
         """Log why ``fmi2DoStep(t, h)`` is not taken; returns False (fmi2Discard)."""
@@ -428,6 +456,7 @@ class CoreSlave(Fmi2Slave):
         self._t_next = None if info["t_next"] is None else float(info["t_next"])
         self._h_prev = float(info["h_prev"])
         self._core, self._core_key = core, key
+        self._y = None if core is None else core.output_values()
 
     @staticmethod
     def _fmu_state_to_bytes(state):

@@ -3,13 +3,11 @@
 Args: fmus {name: path}, instances [[instance name, FMU name, params]], h, n, inputs {FMU: {input: [n]}}.
 Result: the outputs of every instance after each step; what the FMUs imported (module names); and, found
 through the garbage collector (the FMUs run in this interpreter), for every instance its slave class's
-module and whether any two instances share a core object or a state array.
+module and whether any two instances share a core object or a state list.
 """
 
 import gc
 import sys
-
-import numpy as np
 
 import harness
 
@@ -45,7 +43,7 @@ for i, n1 in enumerate(names):
         s1, s2 = by_instance[n1]._core.state, by_instance[n2]._core.state
         for k1, v1 in s1.items():
             for k2, v2 in s2.items():
-                if np.shares_memory(v1, v2):
+                if v1 is v2:  # a core's state is a dict of lists
                     shared_arrays.append([n1, k1, n2, k2])
 harness.emit({"rows": rows, "worst": worst, "log": log.take(), "slaves": found, "shared_arrays": shared_arrays,
               "modules": sorted(m for m in sys.modules if m.startswith(("fracimp", "pythonfmu", "_pythonfmu"))
