@@ -111,3 +111,39 @@ def test_slave_steps_like_its_core_in_process(name):
         ref.step(core, k * h, h, u)
         assert s.get_real([vr[p.name] for p in core.OUTPUTS]) == ref.outputs_of(core)
     assert s.log_queue == []
+
+
+@pytest.mark.parametrize("name", SCRIPTS)
+def test_fused_hooks_of_the_loader_match_the_plain_hooks(name):
+    """fast_step(t, h, u) (the loader's fused doStep) gives the outputs, state and log of set_real + do_step;
+    fast_sync says when the loader may use it (step mode, no kept error) and what the inputs/outputs are."""
+    from fmu_cases import reference as ref
+
+    plain, fused = _slave(name), _slave(name)
+    assert fused.fast_sync() is None  # not in step mode
+    for s in (plain, fused):
+        s.setup_experiment(0.0)
+        s.enter_initialization_mode()
+        assert s.fast_sync() is None
+        s.exit_initialization_mode()
+    core = ref.new_core(name, {})
+    vr = {spec.name: i for i, spec in enumerate(plain.variables())}
+    in_vr = [vr[p.name] for p in core.INPUTS]
+    out_vr = [vr[p.name] for p in core.OUTPUTS]
+    assert fused.fast_sync() == ([p.start for p in core.INPUTS], plain.get_real(out_vr))
+    h = 3e-4
+    for k in range(60):
+        u = [float(ref.signal(p.name, k * h)) for p in core.INPUTS]
+        plain.set_real(in_vr, u)
+        assert plain.do_step(k * h, h) is True
+        assert fused.fast_step(k * h, h, tuple(u)) == plain.get_real(out_vr)
+        assert fused.get_real(in_vr) == u
+    assert fused.fast_sync() == (plain.get_real(in_vr), plain.get_real(out_vr))
+    assert fused._fmu_state_to_bytes(fused._get_fmu_state()) == plain._fmu_state_to_bytes(plain._get_fmu_state())
+    # A refused step (not where the last one ended) is None, logged, and changes nothing.
+    assert fused.fast_step(1.0, h, tuple(u)) is None and plain.do_step(1.0, h) is False
+    assert [m.msg for m in fused.log_queue] == [m.msg for m in plain.log_queue] and fused.log_queue
+    assert fused.fast_sync() is not None
+    # Inputs the loader got wrong are an internal error, kept: no more fused calls.
+    assert fused.fast_step(60 * h, h, tuple(u) + (0.0,)) is None
+    assert fused.fast_sync() is None and "internal error" in fused.log_queue[-1].msg

@@ -5,6 +5,9 @@ bound method and an argument tuple built per call) and then scans the log queue 
 names built per call: about 1.1-1.5 us per fmi2DoStep/SetReal/GetReal measured here, as much as a plant
 step costs in Python. The loader calls those three hooks itself, one vectorcall each, on the objects
 :func:`take` hands it, and forwards the log queue's messages; pythonfmu's binary keeps everything else.
+While the instance steps, the loader keeps the inputs and outputs in C and makes one Python call per
+step, the fused ``fast_step(t, h, inputs) -> outputs``: fmi2SetReal of inputs and fmi2GetReal then cost
+no Python at all.
 
 pythonfmu does not say which Python object an ``fmi2Instantiate`` (or ``fmi2Reset``, which builds a new
 one) created, so the loader asks: :func:`begin` on its thread just before the call, :func:`take` just
@@ -40,15 +43,20 @@ def begin():
 
 
 def take():
-    """End this thread's claim: ``(do_step, set_real, get_real, log_queue)`` of the one slave offered
-    since :func:`begin`, or None (no slave, or more than one, or no claim open)."""
+    """End this thread's claim: for the one slave offered since :func:`begin` (else None: no slave, more than
+    one, or no claim open) ``(do_step, set_real, get_real, log_queue, fast_step, fast_sync, input_vrs,
+    output_vrs)``: its plain hooks, its fused ones (:meth:`~.slave.CoreSlave.fast_step`,
+    :meth:`~.slave.CoreSlave.fast_sync`; None for a slave without them) and the value references of the
+    inputs and outputs they take and give, in their order."""
     claims = _registry().claims
     box = getattr(claims, "box", None)
     claims.box = None
     if not box or len(box) != 1:
         return None
     slave = box[0]
-    return slave.do_step, slave.set_real, slave.get_real, slave.log_queue
+    fused = getattr(slave, "fast_step", None), getattr(slave, "fast_sync", None)
+    vrs = slave.fast_value_references() if None not in fused else ((), ())
+    return (slave.do_step, slave.set_real, slave.get_real, slave.log_queue, *fused, *vrs)
 
 
 def offer(slave):

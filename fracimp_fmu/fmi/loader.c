@@ -23,6 +23,26 @@
  *   call during which the FMU logged an error returns fmi2Error. Errors and warnings always reach the
  *   host's logger (as in the Modelica Reference FMUs); other messages only with logging on, in the
  *   categories the host chose (fmi2SetDebugLogging).
+ * - Fast path: pythonfmu spends about 1.1-1.5 us on each fmi2DoStep, fmi2SetReal and fmi2GetReal
+ *   (PyObject_CallMethod with a format string, then three attribute lookups by name per call for the log
+ *   queue), as much as a plant step costs in Python. For a slave that offers itself (CoreSlave, through
+ *   fracimp_fmu/fmi/fastpath.py) the loader makes these three calls itself: one vectorcall of the bound
+ *   hook, with the same arguments pythonfmu builds, then the log queue drained into the same logger.
+ *   The slave is found by a claim on the calling thread around pythonfmu's fmi2Instantiate and fmi2Reset
+ *   (fastpath.begin/take, from the loader's own copy of fastpath.py compiled in at build time, so that
+ *   the first FMU of a process can claim too); a slave of another class offers nothing and keeps
+ *   pythonfmu's path. As the steps bypass pythonfmu, the loader answers fmi2GetRealStatus
+ *   (fmi2LastSuccessfulTime) and fmi2GetBooleanStatus (fmi2Terminated) as pythonfmu would. A Python
+ *   exception escaping a fast call is logged and returns fmi2Fatal; pythonfmu's record is intact then,
+ *   so the instance is refused but freed normally. Everything else stays with pythonfmu.
+ *   Fused calls: while the slave steps (its fast_sync says so: step mode, no kept error), the loader
+ *   keeps the inputs and outputs itself. fmi2SetReal of inputs and fmi2GetReal of inputs and outputs then
+ *   touch no Python (not even the GIL), and fmi2DoStep is one call, fast_step(t, h, inputs) -> outputs:
+ *   one Python call per step instead of three, the same values to the bit. Before any other call the
+ *   slave gets the inputs set since (so its state, reads and messages are as without the loader), and
+ *   after it the loader asks fast_sync again. A step with a non-finite input goes the plain way, so the
+ *   slave refuses it with its own message.
+ *   FRACIMP_LOADER_FASTPATH=0 (read at the first fmi2Instantiate) turns the fast path off.
  * - Exit: an atexit hook registered after pythonfmu's binary is loaded runs pythonfmu's
  *   finalizePythonInterpreter before pythonfmu's own static destructor, which avoids its exit-time
  *   use-after-free. An interpreter the loader started is never finalised: no Python runs at exit.
@@ -33,11 +53,13 @@
  *
  * Python's C API is reached through dlsym: no Python headers, nothing linked but libdl/libpthread.
  * Messages never contain a '%' (it is doubled), since hosts use log messages as printf formats.
- * The build (fracimp_fmu/fmi/loader.py) writes fracimp_loader_config.h with the recorded values.
+ * The build (fracimp_fmu/fmi/loader.py) writes fracimp_loader_config.h with the recorded values and the
+ * source of fastpath.py.
  */
 #define _GNU_SOURCE
 #include <dlfcn.h>
 #include <limits.h>
+#include <math.h>
 #include <pthread.h>
 #include <stdarg.h>
 #include <stddef.h>
@@ -74,22 +96,27 @@ typedef struct {
     fmi2ComponentEnvironment componentEnvironment;
 } fmi2CallbackFunctions;
 
-/* ---- the fmi2 functions forwarded to pythonfmu's binary: X(name, return type, (params), (args)) ---- */
-#define FMI2_INSTANCE_CALLS(X) \
+/* ---- pythonfmu's fmi2 functions: X(name, (params), (args)) ---- */
+#define FMI2_INSTANCE_CALLS(X) FMI2_OWN_CALLS(X) FMI2_FORWARDED_CALLS(X)
+/* the loader's own versions (which call pythonfmu's, or its fast path) */
+#define FMI2_OWN_CALLS(X) \
     X(fmi2SetDebugLogging, (fmi2Component c, fmi2Boolean on, size_t n, const fmi2String cat[]), (c, on, n, cat)) \
-    FMI2_INSTANCE_CALLS_BUT_DEBUG_LOGGING(X)
-#define FMI2_INSTANCE_CALLS_BUT_DEBUG_LOGGING(X) \
+    X(fmi2Reset, (fmi2Component c), (c)) \
+    X(fmi2GetReal, (fmi2Component c, const fmi2ValueReference vr[], size_t n, fmi2Real v[]), (c, vr, n, v)) \
+    X(fmi2SetReal, (fmi2Component c, const fmi2ValueReference vr[], size_t n, const fmi2Real v[]), (c, vr, n, v)) \
+    X(fmi2DoStep, (fmi2Component c, fmi2Real t, fmi2Real h, fmi2Boolean noPrior), (c, t, h, noPrior)) \
+    X(fmi2GetRealStatus, (fmi2Component c, const fmi2StatusKind k, fmi2Real *v), (c, k, v)) \
+    X(fmi2GetBooleanStatus, (fmi2Component c, const fmi2StatusKind k, fmi2Boolean *v), (c, k, v))
+/* forwarded as they are */
+#define FMI2_FORWARDED_CALLS(X) \
     X(fmi2SetupExperiment, (fmi2Component c, fmi2Boolean tolDef, fmi2Real tol, fmi2Real t0, fmi2Boolean stopDef, \
                             fmi2Real stop), (c, tolDef, tol, t0, stopDef, stop)) \
     X(fmi2EnterInitializationMode, (fmi2Component c), (c)) \
     X(fmi2ExitInitializationMode, (fmi2Component c), (c)) \
     X(fmi2Terminate, (fmi2Component c), (c)) \
-    X(fmi2Reset, (fmi2Component c), (c)) \
-    X(fmi2GetReal, (fmi2Component c, const fmi2ValueReference vr[], size_t n, fmi2Real v[]), (c, vr, n, v)) \
     X(fmi2GetInteger, (fmi2Component c, const fmi2ValueReference vr[], size_t n, fmi2Integer v[]), (c, vr, n, v)) \
     X(fmi2GetBoolean, (fmi2Component c, const fmi2ValueReference vr[], size_t n, fmi2Boolean v[]), (c, vr, n, v)) \
     X(fmi2GetString, (fmi2Component c, const fmi2ValueReference vr[], size_t n, fmi2String v[]), (c, vr, n, v)) \
-    X(fmi2SetReal, (fmi2Component c, const fmi2ValueReference vr[], size_t n, const fmi2Real v[]), (c, vr, n, v)) \
     X(fmi2SetInteger, (fmi2Component c, const fmi2ValueReference vr[], size_t n, const fmi2Integer v[]), \
       (c, vr, n, v)) \
     X(fmi2SetBoolean, (fmi2Component c, const fmi2ValueReference vr[], size_t n, const fmi2Boolean v[]), \
@@ -108,12 +135,9 @@ typedef struct {
                                     const fmi2Integer order[], const fmi2Real v[]), (c, vr, n, order, v)) \
     X(fmi2GetRealOutputDerivatives, (fmi2Component c, const fmi2ValueReference vr[], size_t n, \
                                      const fmi2Integer order[], fmi2Real v[]), (c, vr, n, order, v)) \
-    X(fmi2DoStep, (fmi2Component c, fmi2Real t, fmi2Real h, fmi2Boolean noPrior), (c, t, h, noPrior)) \
     X(fmi2CancelStep, (fmi2Component c), (c)) \
     X(fmi2GetStatus, (fmi2Component c, const fmi2StatusKind k, fmi2Status *v), (c, k, v)) \
-    X(fmi2GetRealStatus, (fmi2Component c, const fmi2StatusKind k, fmi2Real *v), (c, k, v)) \
     X(fmi2GetIntegerStatus, (fmi2Component c, const fmi2StatusKind k, fmi2Integer *v), (c, k, v)) \
-    X(fmi2GetBooleanStatus, (fmi2Component c, const fmi2StatusKind k, fmi2Boolean *v), (c, k, v)) \
     X(fmi2GetStringStatus, (fmi2Component c, const fmi2StatusKind k, fmi2String *v), (c, k, v))
 
 typedef fmi2Component (*instantiate_fn)(fmi2String, fmi2Type, fmi2String, fmi2String, const fmi2CallbackFunctions *,
@@ -131,8 +155,9 @@ static struct {
     FMI2_INSTANCE_CALLS(POINTER_FIELD)
 } W; /* pythonfmu's binary */
 
-/* ---- the few Python C-API functions used (stable ABI), by dlsym ---- */
+/* ---- the few Python C-API functions used (exported by CPython 3.9+), by dlsym ---- */
 typedef void PyThreadState;
+typedef void PyObject;
 static struct {
     int (*IsInitialized)(void);
     void (*InitializeEx)(int);
@@ -146,11 +171,42 @@ static struct {
     void (*EvalRestoreThread)(PyThreadState *);
     void (*ThreadStateClear)(PyThreadState *);
     void (*ThreadStateDeleteCurrent)(void);
+    /* the fast path's (without one of them every instance takes pythonfmu's path) */
+    void (*GILStateRelease)(int);
+    PyObject *(*Vectorcall)(PyObject *, PyObject *const *, size_t, PyObject *);
+    PyObject *(*RunStringFlags)(const char *, int, PyObject *, PyObject *, void *);
+    PyObject *(*EvalGetBuiltins)(void);
+    PyObject *(*DictNew)(void);
+    int (*DictSetItemString)(PyObject *, const char *, PyObject *);
+    PyObject *(*DictGetItemString)(PyObject *, const char *);
+    ptrdiff_t (*TupleSize)(PyObject *);
+    PyObject *(*TupleGetItem)(PyObject *, ptrdiff_t);
+    PyObject *(*ListNew)(ptrdiff_t);
+    int (*ListSetItem)(PyObject *, ptrdiff_t, PyObject *);
+    ptrdiff_t (*ListSize)(PyObject *);
+    PyObject *(*ListGetItem)(PyObject *, ptrdiff_t);
+    int (*ListSetSlice)(PyObject *, ptrdiff_t, ptrdiff_t, PyObject *);
+    PyObject *(*FloatFromDouble)(double);
+    double (*FloatAsDouble)(PyObject *);
+    PyObject *(*LongFromLong)(long);
+    long (*LongAsLong)(PyObject *);
+    int (*ObjectIsTrue)(PyObject *);
+    PyObject *(*ObjectGetAttrString)(PyObject *, const char *);
+    PyObject *(*ObjectStr)(PyObject *);
+    const char *(*UnicodeAsUTF8)(PyObject *);
+    PyObject *(*ErrOccurred)(void);
+    void (*ErrFetch)(PyObject **, PyObject **, PyObject **);
+    void (*ErrNormalizeException)(PyObject **, PyObject **, PyObject **);
+    void (*ErrClear)(void);
+    void (*IncRef)(PyObject *);
+    void (*DecRef)(PyObject *);
+    PyObject *None;
 } P;
 
 static pthread_mutex_t g_lock = PTHREAD_MUTEX_INITIALIZER;
 static int g_ready;                  /* Python and pythonfmu's binary are loaded */
 static int g_started_python;         /* the loader initialised the interpreter (a host without Python) */
+static int g_fast;                   /* the fast path is on: its C-API exists, FRACIMP_LOADER_FASTPATH is not 0 */
 static pthread_key_t g_thread_key;   /* the thread state the loader made for a thread, deleted at its end */
 static char g_self[PATH_MAX];        /* this library's absolute path */
 static char g_error[2 * PATH_MAX + 512];
@@ -284,6 +340,36 @@ static int load_python(void) {
         !(P.ThreadStateDeleteCurrent = python_symbol(lib, "PyThreadState_DeleteCurrent", 1)))
         return -1;
     if (!P.IsInitialized() && start_python(lib) != 0) return -1;
+    g_fast = (P.GILStateRelease = python_symbol(lib, "PyGILState_Release", 0)) &&
+             (P.Vectorcall = python_symbol(lib, "PyObject_Vectorcall", 0)) && /* Python 3.9+ */
+             (P.RunStringFlags = python_symbol(lib, "PyRun_StringFlags", 0)) &&
+             (P.EvalGetBuiltins = python_symbol(lib, "PyEval_GetBuiltins", 0)) &&
+             (P.DictNew = python_symbol(lib, "PyDict_New", 0)) &&
+             (P.DictSetItemString = python_symbol(lib, "PyDict_SetItemString", 0)) &&
+             (P.DictGetItemString = python_symbol(lib, "PyDict_GetItemString", 0)) &&
+             (P.TupleSize = python_symbol(lib, "PyTuple_Size", 0)) &&
+             (P.TupleGetItem = python_symbol(lib, "PyTuple_GetItem", 0)) &&
+             (P.ListNew = python_symbol(lib, "PyList_New", 0)) &&
+             (P.ListSetItem = python_symbol(lib, "PyList_SetItem", 0)) &&
+             (P.ListSize = python_symbol(lib, "PyList_Size", 0)) &&
+             (P.ListGetItem = python_symbol(lib, "PyList_GetItem", 0)) &&
+             (P.ListSetSlice = python_symbol(lib, "PyList_SetSlice", 0)) &&
+             (P.FloatFromDouble = python_symbol(lib, "PyFloat_FromDouble", 0)) &&
+             (P.FloatAsDouble = python_symbol(lib, "PyFloat_AsDouble", 0)) &&
+             (P.LongFromLong = python_symbol(lib, "PyLong_FromLong", 0)) &&
+             (P.LongAsLong = python_symbol(lib, "PyLong_AsLong", 0)) &&
+             (P.ObjectIsTrue = python_symbol(lib, "PyObject_IsTrue", 0)) &&
+             (P.ObjectGetAttrString = python_symbol(lib, "PyObject_GetAttrString", 0)) &&
+             (P.ObjectStr = python_symbol(lib, "PyObject_Str", 0)) &&
+             (P.UnicodeAsUTF8 = python_symbol(lib, "PyUnicode_AsUTF8", 0)) &&
+             (P.ErrOccurred = python_symbol(lib, "PyErr_Occurred", 0)) &&
+             (P.ErrFetch = python_symbol(lib, "PyErr_Fetch", 0)) &&
+             (P.ErrNormalizeException = python_symbol(lib, "PyErr_NormalizeException", 0)) &&
+             (P.ErrClear = python_symbol(lib, "PyErr_Clear", 0)) &&
+             (P.IncRef = python_symbol(lib, "Py_IncRef", 0)) &&
+             (P.DecRef = python_symbol(lib, "Py_DecRef", 0)) &&
+             (P.None = python_symbol(lib, "_Py_NoneStruct", 0)) &&
+             strcmp(env_or("FRACIMP_LOADER_FASTPATH", "1"), "0") != 0;
     return 0;
 }
 
@@ -346,6 +432,7 @@ static inline void thread_state(void) {
 /* ---- instances ---- */
 
 #define MAGIC 0x46524143u /* "FRAC" */
+enum { NOT_FATAL, FATAL_IN_PYTHONFMU, FATAL_ON_FAST_PATH }; /* who returned fmi2Fatal, and so what is left */
 typedef struct {
     uint32_t magic;
     int fatal;
@@ -357,6 +444,18 @@ typedef struct {
     const fmi2CallbackFunctions *callbacks; /* the host's */
     fmi2CallbackFunctions own;           /* what pythonfmu gets: our logger, environment = this record */
     char *name;
+    struct { PyObject *do_step, *set_real, *get_real, *log_queue; } fast; /* new references, or all NULL */
+    struct {                             /* the fused calls (fast_step, fast_sync): inputs and outputs in C */
+        PyObject *step, *sync;           /* new references, or NULL */
+        size_t n_in, n_out;
+        fmi2ValueReference *in_vr, *out_vr;
+        double *u, *y;                   /* the inputs as set, the outputs of the last step */
+        int ready;                       /* fast_sync said the instance steps: u and y are the slave's */
+        int dirty;                       /* u was set here and not yet given to the slave */
+    } io;
+    int answers_status;                  /* a step took the fast path: pythonfmu's status record is stale */
+    int terminated;                      /* that record, kept here as pythonfmu keeps it */
+    double last_successful_time;
 } Instance;
 
 static void free_categories(Instance *in) {
@@ -392,8 +491,9 @@ static Instance *usable(fmi2Component c, const char *call) {
     }
     if (in->fatal) {
         char message[256];
-        snprintf(message, sizeof message, "%s refused: this instance returned fmi2Fatal earlier and is corrupt "
-                 "(pythonfmu 0.7.0); free it and instantiate a new one", call);
+        snprintf(message, sizeof message, "%s refused: this instance returned fmi2Fatal earlier %s; free it and "
+                 "instantiate a new one", call, in->fatal == FATAL_IN_PYTHONFMU ? "and is corrupt (pythonfmu 0.7.0)"
+                 : "(a Python exception escaped the slave)");
         log_to(in->callbacks, in->name, fmi2Error, message);
         return NULL;
     }
@@ -401,18 +501,451 @@ static Instance *usable(fmi2Component c, const char *call) {
     return in;
 }
 
+/* The status of a call as the host sees it: an error logged during the call makes it fmi2Error. */
+static fmi2Status settle(Instance *in, fmi2Status status) {
+    if (status == fmi2Fatal && !in->fatal) in->fatal = FATAL_IN_PYTHONFMU;
+    else if (in->error_logged && status < fmi2Error) status = fmi2Error;
+    return status;
+}
+
+static fmi2Status io_before(Instance *in);
+static void io_after(Instance *in);
+
 #define FORWARD(name, params, args) \
     EXPORT fmi2Status name params { \
         Instance *in = usable(c, #name); \
         if (!in) return fmi2Error; \
         c = in->inner; \
         in->error_logged = 0; \
+        if (io_before(in) == fmi2Fatal) return fmi2Fatal; \
         fmi2Status status = W.name args; \
-        if (status == fmi2Fatal) in->fatal = 1; \
-        else if (in->error_logged && status < fmi2Error) status = fmi2Error; \
-        return status; \
+        io_after(in); \
+        return settle(in, status); \
     }
-FMI2_INSTANCE_CALLS_BUT_DEBUG_LOGGING(FORWARD)
+FMI2_FORWARDED_CALLS(FORWARD)
+
+/* ---- fast path: fmi2DoStep, fmi2SetReal and fmi2GetReal call the slave's hooks directly ---- */
+
+#define PY_FILE_INPUT 257 /* Py_file_input */
+#define PY_VECTORCALL_ARGUMENTS_OFFSET ((size_t)1 << (8 * sizeof(size_t) - 1))
+
+static PyObject *g_begin, *g_take; /* of the loader's copy of fastpath.py, run once (GIL held) */
+
+/* The loader runs its own copy of fastpath.py (compiled in by the build): a claim can then be opened
+ * before pythonfmu has imported any bundle, and every copy in the process shares the one registry. */
+static int fastpath_functions(void) {
+    if (g_take) return 1;
+    PyObject *globals = P.DictNew(), *done = NULL;
+    if (globals && P.DictSetItemString(globals, "__builtins__", P.EvalGetBuiltins()) == 0)
+        done = P.RunStringFlags(FRACIMP_FASTPATH_SOURCE, PY_FILE_INPUT, globals, globals, NULL);
+    PyObject *begin = done ? P.DictGetItemString(globals, "begin") : NULL;
+    PyObject *take = done ? P.DictGetItemString(globals, "take") : NULL;
+    if (begin && take && !g_take) { /* another thread may have run it meanwhile (the GIL can switch) */
+        P.IncRef(begin);
+        P.IncRef(take);
+        g_begin = begin;
+        g_take = take;
+    }
+    P.ErrClear();
+    P.DecRef(done);
+    P.DecRef(globals);
+    if (!g_take) g_fast = 0; /* this Python cannot run it: pythonfmu's path for everyone */
+    return g_take != NULL;
+}
+
+/* fastpath.begin() before pythonfmu builds a slave on this thread (GIL held); 0 if it failed. */
+static int claim_begin(void) {
+    PyObject *r = fastpath_functions() ? P.Vectorcall(g_begin, NULL, 0, NULL) : NULL;
+    P.ErrClear();
+    P.DecRef(r);
+    return r != NULL;
+}
+
+static void release_fast(Instance *in) { /* GIL held */
+    P.DecRef(in->fast.do_step);
+    P.DecRef(in->fast.set_real);
+    P.DecRef(in->fast.get_real);
+    P.DecRef(in->fast.log_queue);
+    memset(&in->fast, 0, sizeof in->fast);
+    P.DecRef(in->io.step);
+    P.DecRef(in->io.sync);
+    free(in->io.in_vr); /* out_vr is in the same block, y in u's */
+    free(in->io.u);
+    memset(&in->io, 0, sizeof in->io);
+}
+
+/* The fused calls, their value references (tuples of ints) and buffers; 0 if they do not fit (GIL held). */
+static int io_setup(Instance *in, PyObject *step, PyObject *sync, PyObject *in_vrs, PyObject *out_vrs) {
+    ptrdiff_t n_in = P.TupleSize(in_vrs), n_out = P.TupleSize(out_vrs);
+    if (step == P.None || sync == P.None || n_in < 0 || n_out < 0) return 0;
+    size_t n = (size_t)(n_in + n_out);
+    fmi2ValueReference *vr = calloc(n + 1, sizeof *vr); /* in_vr then out_vr */
+    double *values = calloc(n + 1, sizeof *values);     /* u then y */
+    int good = vr && values;
+    for (size_t i = 0; good && i < n; i++) {
+        long v = P.LongAsLong(P.TupleGetItem(i < (size_t)n_in ? in_vrs : out_vrs, i < (size_t)n_in ? i : i - n_in));
+        good = v >= 0;
+        vr[i] = (fmi2ValueReference)v;
+    }
+    if (!good) {
+        free(vr);
+        free(values);
+        return 0;
+    }
+    in->io.in_vr = vr;
+    in->io.out_vr = vr + n_in;
+    in->io.u = values;
+    in->io.y = values + n_in;
+    in->io.n_in = (size_t)n_in;
+    in->io.n_out = (size_t)n_out;
+    in->io.step = step;
+    in->io.sync = sync;
+    P.IncRef(step);
+    P.IncRef(sync);
+    return 1;
+}
+
+/* fastpath.take() after it (GIL held): the slave that offered itself becomes the instance's fast path,
+ * if pythonfmu built it (built) and its log queue is a list as pythonfmu needs. */
+static void claim_take(Instance *in, int built) {
+    PyObject *r = P.Vectorcall(g_take, NULL, 0, NULL);
+    if (built && r && r != P.None && P.TupleSize(r) == 8 && P.ListSize(P.TupleGetItem(r, 3)) >= 0) {
+        PyObject **slot[] = {&in->fast.do_step, &in->fast.set_real, &in->fast.get_real, &in->fast.log_queue};
+        for (int i = 0; i < 4; i++) {
+            *slot[i] = P.TupleGetItem(r, i);
+            P.IncRef(*slot[i]);
+        }
+        io_setup(in, P.TupleGetItem(r, 4), P.TupleGetItem(r, 5), P.TupleGetItem(r, 6), P.TupleGetItem(r, 7));
+    }
+    P.ErrClear();
+    P.DecRef(r);
+}
+
+static const char *text_of(PyObject *o) { /* UTF-8 of a str, else NULL (no error left set) */
+    const char *s = o && o != P.None ? P.UnicodeAsUTF8(o) : NULL;
+    if (!s) P.ErrClear();
+    return s;
+}
+
+static PyObject *attribute(PyObject *o, const char *name) {
+    PyObject *a = P.ObjectGetAttrString(o, name);
+    if (!a) P.ErrClear();
+    return a;
+}
+
+/* pythonfmu's clearLogBuffer: each queued message to its logger (ours), then the queue emptied (GIL held). */
+static void drain(Instance *in) {
+    ptrdiff_t n = P.ListSize(in->fast.log_queue);
+    for (ptrdiff_t i = 0; i < n; i++) {
+        PyObject *item = P.ListGetItem(in->fast.log_queue, i);
+        if (!item) break; /* the queue shrank: an attribute ran Python code */
+        PyObject *msg = attribute(item, "msg"), *category = attribute(item, "category");
+        PyObject *status = attribute(item, "status");
+        long s = status ? P.LongAsLong(status) : fmi2Error;
+        if (s == -1) { P.ErrClear(); s = fmi2Error; }
+        const char *text = text_of(msg), *cat = text_of(category);
+        own_logger(in, in->name, (fmi2Status)s, cat && *cat ? cat : NULL, text ? text : ""); /* as pythonfmu */
+        P.DecRef(msg);
+        P.DecRef(category);
+        P.DecRef(status);
+    }
+    if (n > 0) P.ListSetSlice(in->fast.log_queue, 0, n, NULL);
+    P.ErrClear();
+}
+
+/* A Python exception escaped a hook (the slave's hooks never let one out): logged as fmi2Fatal, and the
+ * instance refused from now on. pythonfmu's record is intact, so fmi2FreeInstance frees it (GIL held). */
+static fmi2Status escaped(Instance *in, const char *call, const char *hook) {
+    PyObject *type = NULL, *value = NULL, *traceback = NULL;
+    P.ErrFetch(&type, &value, &traceback);
+    P.ErrNormalizeException(&type, &value, &traceback);
+    PyObject *name = type ? attribute(type, "__name__") : NULL, *str = value ? P.ObjectStr(value) : NULL;
+    const char *n = text_of(name), *s = text_of(str);
+    char message[4096];
+    snprintf(message, sizeof message, "%s: the slave's %s raised %s: %s", call, hook, n ? n : "an exception",
+             s ? s : "");
+    P.DecRef(name);
+    P.DecRef(str);
+    P.DecRef(type);
+    P.DecRef(value);
+    P.DecRef(traceback);
+    drain(in); /* what the hook logged first, as pythonfmu does */
+    log_to(in->callbacks, in->name, fmi2Fatal, message);
+    in->fatal = FATAL_ON_FAST_PATH;
+    return fmi2Fatal;
+}
+
+static PyObject *vr_list(const fmi2ValueReference vr[], size_t n) { /* as pythonfmu: Py_BuildValue("i", vr) */
+    PyObject *list = P.ListNew((ptrdiff_t)n);
+    for (size_t i = 0; list && i < n; i++) {
+        PyObject *item = P.LongFromLong((int)vr[i]);
+        if (!item || P.ListSetItem(list, (ptrdiff_t)i, item) != 0) { P.DecRef(list); list = NULL; }
+    }
+    return list;
+}
+
+static PyObject *real_list(const fmi2Real v[], size_t n) {
+    PyObject *list = P.ListNew((ptrdiff_t)n);
+    for (size_t i = 0; list && i < n; i++) {
+        PyObject *item = P.FloatFromDouble(v[i]);
+        if (!item || P.ListSetItem(list, (ptrdiff_t)i, item) != 0) { P.DecRef(list); list = NULL; }
+    }
+    return list;
+}
+
+static fmi2Status fast_do_step(Instance *in, fmi2Real t, fmi2Real h) {
+    int gil = P.GILStateEnsure();
+    PyObject *args[3] = {NULL, P.FloatFromDouble(t), P.FloatFromDouble(h)}; /* args[0]: room for self */
+    PyObject *r = args[1] && args[2]
+                  ? P.Vectorcall(in->fast.do_step, args + 1, 2 | PY_VECTORCALL_ARGUMENTS_OFFSET, NULL) : NULL;
+    P.DecRef(args[1]);
+    P.DecRef(args[2]);
+    int ok = r ? P.ObjectIsTrue(r) : -1;
+    P.DecRef(r);
+    fmi2Status status = fmi2Fatal;
+    if (ok < 0) escaped(in, "fmi2DoStep", "do_step");
+    else {
+        drain(in);
+        status = ok ? fmi2OK : fmi2Discard;
+    }
+    P.GILStateRelease(gil);
+    return status;
+}
+
+static fmi2Status fast_set_real(Instance *in, const fmi2ValueReference vr[], size_t n, const fmi2Real v[]) {
+    int gil = P.GILStateEnsure();
+    PyObject *args[3] = {NULL, vr_list(vr, n), real_list(v, n)};
+    PyObject *r = args[1] && args[2]
+                  ? P.Vectorcall(in->fast.set_real, args + 1, 2 | PY_VECTORCALL_ARGUMENTS_OFFSET, NULL) : NULL;
+    P.DecRef(args[1]);
+    P.DecRef(args[2]);
+    fmi2Status status = fmi2OK;
+    if (!r) status = escaped(in, "fmi2SetReal", "set_real");
+    else drain(in);
+    P.DecRef(r);
+    P.GILStateRelease(gil);
+    return status;
+}
+
+static fmi2Status fast_get_real(Instance *in, const fmi2ValueReference vr[], size_t n, fmi2Real v[]) {
+    int gil = P.GILStateEnsure();
+    PyObject *args[2] = {NULL, vr_list(vr, n)};
+    PyObject *r = args[1] ? P.Vectorcall(in->fast.get_real, args + 1, 1 | PY_VECTORCALL_ARGUMENTS_OFFSET, NULL)
+                          : NULL;
+    P.DecRef(args[1]);
+    fmi2Status status = fmi2OK;
+    if (!r) status = escaped(in, "fmi2GetReal", "get_real");
+    else {
+        int good = P.ListSize(r) == (ptrdiff_t)n;
+        for (size_t i = 0; good && i < n; i++) {
+            v[i] = P.FloatAsDouble(P.ListGetItem(r, (ptrdiff_t)i));
+            good = !(v[i] == -1.0 && P.ErrOccurred());
+        }
+        P.ErrClear();
+        drain(in);
+        if (!good) {
+            char message[200];
+            snprintf(message, sizeof message, "fmi2GetReal: the slave's get_real did not return a list of %zu "
+                     "floats", n);
+            log_to(in->callbacks, in->name, fmi2Error, message);
+            status = fmi2Error;
+        }
+    }
+    P.DecRef(r);
+    P.GILStateRelease(gil);
+    return status;
+}
+
+/* ---- fused calls: while the slave steps, inputs and outputs live here; one Python call per step ---- */
+
+/* fast_sync(): while the slave steps (step mode, no kept error), its inputs and outputs become the
+ * loader's and the fused calls are used; else pythonfmu's hooks are (GIL held). */
+static void io_sync(Instance *in) {
+    in->io.ready = 0;
+    PyObject *r = P.Vectorcall(in->io.sync, NULL, 0, NULL);
+    if (r && r != P.None && P.TupleSize(r) == 2) {
+        PyObject *u = P.TupleGetItem(r, 0), *y = P.TupleGetItem(r, 1);
+        int good = P.ListSize(u) == (ptrdiff_t)in->io.n_in && P.ListSize(y) == (ptrdiff_t)in->io.n_out;
+        for (size_t i = 0; good && i < in->io.n_in + in->io.n_out; i++) {
+            double v = P.FloatAsDouble(i < in->io.n_in ? P.ListGetItem(u, i) : P.ListGetItem(y, i - in->io.n_in));
+            good = !(v == -1.0 && P.ErrOccurred());
+            in->io.u[i] = v; /* y follows u */
+        }
+        in->io.ready = good;
+    }
+    P.ErrClear();
+    P.DecRef(r);
+}
+
+/* Around a call the fused path does not make: the slave gets the inputs set here first, and is asked
+ * afterwards whether it still steps. io_before returns fmi2Fatal if the slave raised. */
+static fmi2Status io_before(Instance *in) {
+    if (!in->io.dirty) return fmi2OK;
+    in->io.dirty = 0;
+    return fast_set_real(in, in->io.in_vr, in->io.n_in, in->io.u);
+}
+
+static void io_after(Instance *in) {
+    if (!in->io.step || in->fatal) return;
+    int gil = P.GILStateEnsure();
+    io_sync(in);
+    P.GILStateRelease(gil);
+}
+
+/* fmi2SetReal of inputs only, into the loader's copy; 0 (nothing written) if a reference is not an input. */
+static int io_set(Instance *in, const fmi2ValueReference vr[], size_t n, const fmi2Real v[]) {
+    size_t at[8];
+    if (n > sizeof at / sizeof *at || (n && (!vr || !v))) return 0;
+    for (size_t i = 0; i < n; i++) {
+        for (at[i] = 0; at[i] < in->io.n_in && in->io.in_vr[at[i]] != vr[i]; at[i]++) {}
+        if (at[i] == in->io.n_in) return 0;
+    }
+    for (size_t i = 0; i < n; i++) in->io.u[at[i]] = v[i];
+    in->io.dirty |= n > 0;
+    return 1;
+}
+
+/* fmi2GetReal of inputs and outputs only, from the loader's copy; 0 if a reference is neither. */
+static int io_get(Instance *in, const fmi2ValueReference vr[], size_t n, fmi2Real v[]) {
+    size_t all = in->io.n_in + in->io.n_out;
+    if (n && (!vr || !v)) return 0;
+    for (size_t i = 0; i < n; i++) {
+        size_t j = 0;
+        while (j < all && in->io.in_vr[j] != vr[i]) j++; /* out_vr follows in_vr, y follows u */
+        if (j == all) return 0;
+    }
+    for (size_t i = 0; i < n; i++) {
+        size_t j = 0;
+        while (in->io.in_vr[j] != vr[i]) j++;
+        v[i] = in->io.u[j];
+    }
+    return 1;
+}
+
+static int io_inputs_finite(const Instance *in) {
+    for (size_t i = 0; i < in->io.n_in; i++)
+        if (!isfinite(in->io.u[i])) return 0;
+    return 1;
+}
+
+/* fast_step(t, h, inputs): the step, with the inputs set here; its outputs become the loader's. A refused
+ * or failed step (None, logged by the slave) is fmi2Discard; the slave took the inputs either way. */
+static fmi2Status io_step(Instance *in, fmi2Real t, fmi2Real h) {
+    int gil = P.GILStateEnsure();
+    PyObject *args[4] = {NULL, P.FloatFromDouble(t), P.FloatFromDouble(h), real_list(in->io.u, in->io.n_in)};
+    PyObject *r = args[1] && args[2] && args[3]
+                  ? P.Vectorcall(in->io.step, args + 1, 3 | PY_VECTORCALL_ARGUMENTS_OFFSET, NULL) : NULL;
+    for (int i = 1; i < 4; i++) P.DecRef(args[i]);
+    in->io.dirty = 0;
+    fmi2Status status = fmi2OK;
+    if (!r) {
+        status = escaped(in, "fmi2DoStep", "fast_step");
+        P.GILStateRelease(gil);
+        return status;
+    }
+    if (r == P.None) {
+        status = fmi2Discard;
+        io_sync(in);
+    } else {
+        int good = P.ListSize(r) == (ptrdiff_t)in->io.n_out;
+        for (size_t i = 0; good && i < in->io.n_out; i++) {
+            in->io.y[i] = P.FloatAsDouble(P.ListGetItem(r, i));
+            good = !(in->io.y[i] == -1.0 && P.ErrOccurred());
+        }
+        P.ErrClear();
+        if (!good) {
+            char message[200];
+            snprintf(message, sizeof message, "fmi2DoStep: the slave's fast_step did not return a list of %zu "
+                     "floats", in->io.n_out);
+            log_to(in->callbacks, in->name, fmi2Error, message);
+            status = fmi2Error;
+            io_sync(in);
+        }
+    }
+    P.DecRef(r);
+    drain(in);
+    P.GILStateRelease(gil);
+    return status;
+}
+
+static fmi2Status null_pointer(Instance *in, const char *call, const char *what) {
+    char message[200];
+    snprintf(message, sizeof message, "%s: %s is NULL", call, what);
+    log_to(in->callbacks, in->name, fmi2Error, message);
+    return fmi2Error;
+}
+
+EXPORT fmi2Status fmi2DoStep(fmi2Component c, fmi2Real t, fmi2Real h, fmi2Boolean noPrior) {
+    Instance *in = usable(c, "fmi2DoStep");
+    if (!in) return fmi2Error;
+    in->error_logged = 0;
+    fmi2Status status;
+    if (in->io.ready && io_inputs_finite(in)) { /* a non-finite input: the slave refuses it, with its message */
+        status = io_step(in, t, h);
+        in->answers_status = 1;
+    } else if (in->fast.do_step) {
+        if (io_before(in) == fmi2Fatal) return fmi2Fatal;
+        status = fast_do_step(in, t, h);
+        in->answers_status = 1;
+        io_after(in);
+    } else {
+        status = W.fmi2DoStep(in->inner, t, h, noPrior);
+    }
+    if (status == fmi2OK) { /* what pythonfmu records on both paths (its fmi2DoStep) */
+        in->last_successful_time = t + h;
+    } else if (status == fmi2Discard) {
+        in->last_successful_time = t;
+        in->terminated = 1;
+    }
+    return settle(in, status);
+}
+
+EXPORT fmi2Status fmi2SetReal(fmi2Component c, const fmi2ValueReference vr[], size_t n, const fmi2Real v[]) {
+    Instance *in = usable(c, "fmi2SetReal");
+    if (!in) return fmi2Error;
+    in->error_logged = 0;
+    if (in->io.ready && io_set(in, vr, n, v)) return fmi2OK;
+    if (!in->fast.set_real) return settle(in, W.fmi2SetReal(in->inner, vr, n, v));
+    if (!n) return fmi2OK;
+    if (!vr || !v) return null_pointer(in, "fmi2SetReal", "the value reference or value array (nvr > 0)");
+    if (io_before(in) == fmi2Fatal) return fmi2Fatal;
+    fmi2Status status = fast_set_real(in, vr, n, v);
+    io_after(in);
+    return settle(in, status);
+}
+
+EXPORT fmi2Status fmi2GetReal(fmi2Component c, const fmi2ValueReference vr[], size_t n, fmi2Real v[]) {
+    Instance *in = usable(c, "fmi2GetReal");
+    if (!in) return fmi2Error;
+    in->error_logged = 0;
+    if (in->io.ready && io_get(in, vr, n, v)) return fmi2OK;
+    if (!in->fast.get_real) return settle(in, W.fmi2GetReal(in->inner, vr, n, v));
+    if (!n) return fmi2OK;
+    if (!vr || !v) return null_pointer(in, "fmi2GetReal", "the value reference or value array (nvr > 0)");
+    if (io_before(in) == fmi2Fatal) return fmi2Fatal;
+    return settle(in, fast_get_real(in, vr, n, v));
+}
+
+/* The two status kinds pythonfmu answers from its record of the steps: the loader's, once a step was fast. */
+EXPORT fmi2Status fmi2GetRealStatus(fmi2Component c, const fmi2StatusKind k, fmi2Real *v) {
+    Instance *in = usable(c, "fmi2GetRealStatus");
+    if (!in) return fmi2Error;
+    in->error_logged = 0;
+    if (!in->answers_status || k != fmi2LastSuccessfulTime) return settle(in, W.fmi2GetRealStatus(in->inner, k, v));
+    if (!v) return null_pointer(in, "fmi2GetRealStatus", "the value pointer");
+    *v = in->last_successful_time;
+    return fmi2OK;
+}
+
+EXPORT fmi2Status fmi2GetBooleanStatus(fmi2Component c, const fmi2StatusKind k, fmi2Boolean *v) {
+    Instance *in = usable(c, "fmi2GetBooleanStatus");
+    if (!in) return fmi2Error;
+    in->error_logged = 0;
+    if (!in->answers_status || k != fmi2Terminated) return settle(in, W.fmi2GetBooleanStatus(in->inner, k, v));
+    if (!v) return null_pointer(in, "fmi2GetBooleanStatus", "the value pointer");
+    *v = in->terminated;
+    return fmi2OK;
+}
 
 /* The host's choice of debug logging is the loader's filter; pythonfmu keeps logging everything. */
 EXPORT fmi2Status fmi2SetDebugLogging(fmi2Component c, fmi2Boolean on, size_t n, const fmi2String cat[]) {
@@ -427,6 +960,20 @@ EXPORT fmi2Status fmi2SetDebugLogging(fmi2Component c, fmi2Boolean on, size_t n,
         in->n_categories = n;
     }
     return fmi2OK;
+}
+
+/* pythonfmu's fmi2Reset builds a new slave: the fast path follows it. */
+EXPORT fmi2Status fmi2Reset(fmi2Component c) {
+    Instance *in = usable(c, "fmi2Reset");
+    if (!in) return fmi2Error;
+    in->error_logged = 0;
+    int fast = g_fast, gil = fast ? P.GILStateEnsure() : 0;
+    if (fast) release_fast(in); /* pythonfmu drops the old slave: so does the loader */
+    int claimed = fast && claim_begin();
+    fmi2Status status = W.fmi2Reset(in->inner);
+    if (claimed) claim_take(in, status == fmi2OK);
+    if (fast) P.GILStateRelease(gil);
+    return settle(in, status);
 }
 
 EXPORT const char *fmi2GetTypesPlatform(void) { return "default"; }
@@ -444,11 +991,16 @@ EXPORT fmi2Component fmi2Instantiate(fmi2String name, fmi2Type type, fmi2String 
     if (!in) return NULL;
     in->callbacks = callbacks;
     in->logging_on = loggingOn != 0;
+    in->last_successful_time = NAN; /* pythonfmu's record before any step */
     if (callbacks) in->own = *callbacks;
     in->own.logger = own_logger;
     in->own.componentEnvironment = in;
     thread_state();
+    int fast = g_fast, gil = fast ? P.GILStateEnsure() : 0;
+    int claimed = fast && claim_begin();
     in->inner = W.fmi2Instantiate(name, type, guid, resources, &in->own, visible, 1);
+    if (claimed) claim_take(in, in->inner != NULL);
+    if (fast) P.GILStateRelease(gil);
     if (!in->inner) {
         if (g_started_python) {
             char message[3 * PATH_MAX];
@@ -470,10 +1022,16 @@ EXPORT fmi2Component fmi2Instantiate(fmi2String name, fmi2Type type, fmi2String 
 EXPORT void fmi2FreeInstance(fmi2Component c) {
     Instance *in = c;
     if (!in || in->magic != MAGIC) return;
-    if (!in->fatal) {
+    if (in->fatal != FATAL_IN_PYTHONFMU) {
         thread_state();
+        if (in->fast.do_step) {
+            int gil = P.GILStateEnsure();
+            release_fast(in);
+            P.GILStateRelease(gil);
+        }
         W.fmi2FreeInstance(in->inner);
-    } else { /* pythonfmu's record is left alone on purpose: its Python objects were released already */
+    } else { /* pythonfmu's record (and the fast path's objects) are left alone on purpose: its Python objects
+              * were released already */
         log_to(in->callbacks, in->name, fmi2Warning, "fmi2FreeInstance after fmi2Fatal: the instance's memory "
                "is left to the process (freeing it would release its Python objects a second time)");
     }

@@ -10,8 +10,13 @@ logged an error (pythonfmu cannot), keeps one Python thread state per host threa
 instances after ``fmi2Fatal``, avoids pythonfmu's exit-time use-after-free, leaves the host's signal
 handlers alone and loads pythonfmu's binary so that it cannot bind to another FMU's. See ``loader.c``.
 
+It also calls a :class:`~.slave.CoreSlave`'s ``do_step``, ``set_real`` and ``get_real`` itself (its fast path,
+found through :mod:`.fastpath`, whose source the build compiles into the loader), which saves pythonfmu's
+per-call overhead (about 1.1-1.5 us per call).
+
 On the host the recorded values can be overridden with ``FRACIMP_PYTHON_LIBRARY`` (libpython),
-``FRACIMP_PYTHON_HOME`` (else ``PYTHONHOME`` if set) and ``FRACIMP_PYTHON_PATH`` (``:``-separated).
+``FRACIMP_PYTHON_HOME`` (else ``PYTHONHOME`` if set) and ``FRACIMP_PYTHON_PATH`` (``:``-separated);
+``FRACIMP_LOADER_FASTPATH=0`` turns the fast path off (every call then goes through pythonfmu).
 
 The C compiler is ``$CC`` if set (only that one), else ``gcc`` or ``cc``. Without one the FMU keeps
 pythonfmu's plain binary and the build warns (:class:`LoaderWarning`) with what is lost.
@@ -30,6 +35,7 @@ from pathlib import Path
 __all__ = ["LoaderWarning", "PLATFORM", "WRAPPER_SUFFIX", "binary_entries", "compile_loader", "python_runtime"]
 
 SOURCE = Path(__file__).with_name("loader.c")
+FASTPATH = Path(__file__).with_name("fastpath.py")
 PLATFORM = "linux64"
 WRAPPER_SUFFIX = ".pythonfmu.so"
 LOST = ("hosts without Python (a C/C++ master, the FMU Compliance Checker, OMSimulator's command line) need "
@@ -72,9 +78,10 @@ def _c_string(text):
 
 
 def _config_header(runtime):
-    lines = ["/* written by fracimp_fmu.fmi.loader: the Python runtime recorded at FMU build time */"]
+    lines = ["/* written by fracimp_fmu.fmi.loader: the Python runtime recorded at FMU build time, and fastpath.py */"]
     for key in ("library", "soname", "home", "program", "path", "version"):
         lines.append(f"#define FRACIMP_PYTHON_{key.upper()} {_c_string(runtime[key])}")
+    lines.append(f"#define FRACIMP_FASTPATH_SOURCE {_c_string(FASTPATH.read_text())}")
     return "\n".join(lines) + "\n"
 
 

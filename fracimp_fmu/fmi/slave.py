@@ -30,7 +30,6 @@ import json
 import math
 import sys
 from math import isfinite
-from operator import itemgetter
 
 from ..control.core import TickFilter
 from . import fastpath
@@ -105,13 +104,12 @@ class CoreSlave(Fmi2Slave):
         self._multirate = is_multirate(cls.core)
         self._inputs = tuple(cls.core.INPUTS)
         self._input_names = tuple(p.name for p in self._inputs)
-        # Input values in the order of the core's INPUTS, as a tuple, from the values by name.
-        self._get_inputs = (itemgetter(*self._input_names) if len(self._input_names) > 1
-                            else lambda values, names=self._input_names: tuple(values[n] for n in names))
+        self._input_index = {name: i for i, name in enumerate(self._input_names)}
         self._output_index = {p.name: i for i, p in enumerate(cls.core.OUTPUTS)}
         self._by_vr = {}
         self._y = None  # outputs of the running core (a list), None before fmi2ExitInitializationMode
-        self._values = {s.name: s.start for s in self._specs if s.causality in ("input", "parameter")}
+        self._values = {s.name: s.start for s in self._specs if s.causality == "parameter"}
+        self._u = [float(p.start) for p in self._inputs]  # the inputs, in the order of the core's INPUTS
         self._phase = INSTANTIATED
         self._error = None  # a kept error: every doStep reports it until reset
         self._t0 = 0.0
@@ -133,7 +131,8 @@ class CoreSlave(Fmi2Slave):
             self.register_variable(var)
             self._by_vr[var.value_reference] = spec
         # The hot paths of fmi2SetReal/fmi2GetReal: value reference -> input name / output index.
-        self._real_inputs = {vr: s.name for vr, s in self._by_vr.items() if s.causality == "input" and s.type == "Real"}
+        self._real_inputs = {vr: self._input_index[s.name] for vr, s in self._by_vr.items()
+                             if s.causality == "input" and s.type == "Real"}
         self._real_outputs = {vr: self._output_index[s.name] for vr, s in self._by_vr.items()
                               if s.name in self._output_index and s.type == "Real"}
         fastpath.offer(self)  # the loader's fast path calls do_step, set_real and get_real directly
@@ -205,7 +204,9 @@ class CoreSlave(Fmi2Slave):
         if index is not None:
             core = self._current_core()
             return math.nan if core is None else core.output_values()[index]
-        if spec.causality in ("input", "parameter"):
+        if spec.causality == "input":
+            return self._u[self._input_index[spec.name]]
+        if spec.causality == "parameter":
             return self._values[spec.name]
         core = self._current_core()
         if spec.name == FILTERS:
@@ -224,7 +225,10 @@ class CoreSlave(Fmi2Slave):
         if self._phase == TERMINATED:
             self._fail(f"{what} cannot be set after fmi2Terminate; the value {value!r} was not applied")
             return
-        self._values[spec.name] = _PY_TYPES[spec.type](value)
+        if spec.causality == "input":
+            self._u[self._input_index[spec.name]] = float(value)
+        else:
+            self._values[spec.name] = _PY_TYPES[spec.type](value)
 
     # ------------------------------------------------------------------ getters and setters (FMI entry)
     def _get_many(self, vrs, fmi_type):
@@ -276,13 +280,13 @@ class CoreSlave(Fmi2Slave):
 
     def set_real(self, vrs, values):
         if self._phase != TERMINATED:  # the hot path: inputs, until the first other reference
-            inputs, store = self._real_inputs, self._values
+            inputs, u = self._real_inputs, self._u
             for i, vr in enumerate(vrs):
-                name = inputs.get(vr)
-                if name is None:
+                index = inputs.get(vr)
+                if index is None:
                     break
                 try:
-                    store[name] = float(values[i])
+                    u[index] = float(values[i])
                 except Exception:
                     break
             else:
@@ -354,10 +358,35 @@ class CoreSlave(Fmi2Slave):
 
     def do_step(self, current_time, step_size):
         """``fmi2DoStep``: True -> fmi2OK; False -> fmi2Discard (the step was not taken, see module doc)."""
+        return self._step(current_time, step_size, None)
+
+    def fast_step(self, t, h, u):
+        """The loader's fused ``fmi2DoStep`` (:mod:`.fastpath`): take the inputs ``u`` (finite, in the order
+        of the core's INPUTS; the loader checked them), step, and return the outputs (a list, in the order
+        of the core's OUTPUTS), or None if the step was refused or failed (fmi2Discard, logged)."""
+        return self._y if self._step(t, h, u) else None
+
+    def fast_value_references(self):
+        """``(input_vrs, output_vrs)`` of :meth:`fast_step`'s inputs and outputs, in their order."""
+        by_name = {spec.name: vr for vr, spec in self._by_vr.items()}
+        return (tuple(by_name[name] for name in self._input_names),
+                tuple(by_name[p.name] for p in type(self).core.OUTPUTS))
+
+    def fast_sync(self):
+        """For the loader's fused calls: ``(inputs, outputs)`` as lists while the instance steps (step mode,
+        no kept error), else None (the loader then uses the plain hooks)."""
+        if self._phase != STEP or self._error is not None or self._y is None:
+            return None
+        return self._u[:], self._y[:]
+
+    def _step(self, t, h, fused_inputs):
         # One frame and a few comparisons for a good step (it runs thousands of times per simulated
         # second); every message is built only on an error.
-        t, h = current_time, step_size
         try:
+            if fused_inputs is not None:
+                if len(fused_inputs) != len(self._u):
+                    raise ValueError(f"the loader passed {len(fused_inputs)} inputs, not {len(self._u)}")
+                self._u[:] = fused_inputs
             if self._phase != STEP or self._error is not None:
                 return self._refuse(t, h)
             if not (h >= 0.0 and isfinite(t) and isfinite(h)):
@@ -367,8 +396,8 @@ class CoreSlave(Fmi2Slave):
                     and abs(t - t_next) > 8 * math.ulp(t_next):
                 return self._refuse(t, h, f"the step must start where the last one ended, at t = {t_next!r} s "
                                           f"(or at a restored FMU state)")
-            u = self._get_inputs(self._values)
-            if not all(map(isfinite, u)):
+            u = self._u
+            if fused_inputs is None and not all(map(isfinite, u)):
                 p, value = next((p, v) for p, v in zip(self._inputs, u) if not isfinite(v))
                 return self._refuse(t, h, f"input {p.name} = {value!r} [{p.unit}] is outside the allowed range "
                                           f"(-inf, inf) (it must be finite)")
@@ -409,7 +438,7 @@ class CoreSlave(Fmi2Slave):
                 "model": type(self).__name__,
                 "phase": self._phase,
                 "error": self._error,
-                "values": dict(self._values),
+                "values": {**self._values, **dict(zip(self._input_names, self._u))},
                 "t0": self._t0,
                 "t_next": self._t_next,
                 "h_prev": self._h_prev,
@@ -438,8 +467,9 @@ class CoreSlave(Fmi2Slave):
         if info["phase"] not in _PHASES:
             raise StateFormatError(f"unknown phase {info['phase']!r}")
         values = dict(info["values"])
-        if set(values) != set(self._values):
-            raise StateFormatError(f"state variables {sorted(values)} do not match {sorted(self._values)}")
+        names = {*self._values, *self._input_names}
+        if set(values) != names:
+            raise StateFormatError(f"state variables {sorted(values)} do not match {sorted(names)}")
         for spec in self._specs:
             if spec.name in values:
                 values[spec.name] = _PY_TYPES[spec.type](values[spec.name])
@@ -452,7 +482,9 @@ class CoreSlave(Fmi2Slave):
             core.set_state(arrays)
         else:
             key = None
-        self._phase, self._error, self._values, self._t0 = info["phase"], info["error"], values, t0
+        self._phase, self._error, self._t0 = info["phase"], info["error"], t0
+        self._u = [values.pop(name) for name in self._input_names]
+        self._values = values
         self._t_next = None if info["t_next"] is None else float(info["t_next"])
         self._h_prev = float(info["h_prev"])
         self._core, self._core_key = core, key

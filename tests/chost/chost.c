@@ -6,6 +6,11 @@
  *                                 two instances of one FMU stepped N times (h = 0.5 ms) from one thread
  *                                 (MODE one) or from two threads (MODE two); in both modes the host frees
  *                                 the instances and dlcloses the FMU before its threads end
+ *        chost bench DIR ID GUID VRS_IN VRS_OUT N
+ *                                 one instance, N rounds of fmi2SetReal (all of VRS_IN), fmi2DoStep
+ *                                 (h = 0.5 ms) and fmi2GetReal (all of VRS_OUT; VRS: comma-separated),
+ *                                 each call timed: "BENCH call mean-ns median-ns", then the statuses and
+ *                                 the sum of all outputs read
  *
  * Script commands (numbers as C's strtod/strtol read them; strings in hex):
  *   load K DIR ID GLOBAL          dlopen DIR/binaries/linux64/ID.so (RTLD_GLOBAL if GLOBAL is 1) as FMU K
@@ -14,6 +19,7 @@
  *   setup I T0 | enter I | exit I | terminate I | reset I | free I
  *   setr|seti|setb I VR VALUE, sets I VR HEX, getr|geti|getb|gets I VR, step I T H
  *   deser I HEX                   fmi2DeSerializeFMUstate, then fmi2SetFMUstate with it
+ *   rstatus I | bstatus I         fmi2GetRealStatus(fmi2LastSuccessfulTime), fmi2GetBooleanStatus(fmi2Terminated)
  *   sig                           the dispositions of SIGINT and SIGPIPE
  *   end                           marks the end of one action
  * Output lines: "ST status", "VAL value" (strings in hex), "LOG status category-hex message-hex",
@@ -28,6 +34,7 @@
 #include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
+#include <time.h>
 
 typedef void *fmi2Component;
 typedef unsigned int fmi2ValueReference;
@@ -52,6 +59,8 @@ typedef int (*DeserF)(fmi2Component, const char *, size_t, void **);
 typedef int (*StateF)(fmi2Component, void *);
 typedef int (*FreeStateF)(fmi2Component, void **);
 typedef void (*FreeF)(fmi2Component);
+typedef int (*RStatusF)(fmi2Component, int, double *);
+typedef int (*BStatusF)(fmi2Component, int, int *);
 
 typedef struct {
     void *lib;
@@ -67,6 +76,8 @@ typedef struct {
     StateF setstate;
     FreeStateF freestate;
     FreeF free_;
+    RStatusF rstatus;
+    BStatusF bstatus;
 } Fmu;
 
 static Fmu fmus[8];
@@ -132,6 +143,8 @@ static void load(Fmu *f, const char *dir, const char *id, int global) {
     f->setstate = (StateF)sym(f->lib, "fmi2SetFMUstate");
     f->freestate = (FreeStateF)sym(f->lib, "fmi2FreeFMUstate");
     f->free_ = (FreeF)sym(f->lib, "fmi2FreeInstance");
+    f->rstatus = (RStatusF)sym(f->lib, "fmi2GetRealStatus");
+    f->bstatus = (BStatusF)sym(f->lib, "fmi2GetBooleanStatus");
 }
 
 static fmi2Component instantiate(Fmu *f, const char *name, const char *guid, int logging) {
@@ -228,6 +241,13 @@ static int script(const char *file) {
                 f->freestate(*ci, &state);
             }
             printf("ST %d\n", s);
+        } else if (!strcmp(op, "rstatus")) {
+            int s = f->rstatus(*ci, 2 /* fmi2LastSuccessfulTime */, &x);
+            printf("ST %d\nVAL %.17g\n", s, x);
+        } else if (!strcmp(op, "bstatus")) {
+            k = -1;
+            int s = f->bstatus(*ci, 3 /* fmi2Terminated */, &k);
+            printf("ST %d\nVAL %d\n", s, k);
         } else if (!strcmp(op, "sig")) {
             printf("SIG int=%s pipe=%s\n", disposition(SIGINT), disposition(SIGPIPE));
         } else if (!strcmp(op, "end")) {
@@ -307,8 +327,72 @@ static int threads(int argc, char **argv) {
     return 0;
 }
 
+/* ---- per-call timing ---- */
+
+static size_t parse_vrs(const char *text, fmi2ValueReference *vr, size_t max) {
+    size_t n = 0;
+    for (char *end; *text && n < max; text = *end ? end + 1 : end)
+        vr[n++] = (fmi2ValueReference)strtoul(text, &end, 10);
+    return n;
+}
+
+static double now_ns(void) {
+    struct timespec ts;
+    clock_gettime(CLOCK_MONOTONIC, &ts);
+    return ts.tv_sec * 1e9 + ts.tv_nsec;
+}
+
+static int by_value(const void *a, const void *b) {
+    double x = *(const double *)a, y = *(const double *)b;
+    return (x > y) - (x < y);
+}
+
+static void report(const char *call, double *ns, int n) {
+    double sum = 0;
+    for (int i = 0; i < n; i++) sum += ns[i];
+    qsort(ns, n, sizeof *ns, by_value);
+    printf("BENCH %s %.1f %.1f\n", call, sum / n, ns[n / 2]);
+}
+
+static int bench(int argc, char **argv) {
+    if (argc != 8) { fprintf(stderr, "usage: chost bench DIR ID GUID VRS_IN VRS_OUT N\n"); return 2; }
+    fmi2ValueReference in[64], out[64];
+    size_t n_in = parse_vrs(argv[5], in, 64), n_out = parse_vrs(argv[6], out, 64);
+    int n = atoi(argv[7]), status = 0;
+    load(&tf, argv[2], argv[3], 0);
+    fmi2Component c = instantiate(&tf, "bench", argv[4], 0);
+    if (!c) { fprintf(stderr, "instantiate failed\n"); return 3; }
+    status |= tf.setup(c, 0, 0.0, 0.0, 0, 0.0) | tf.enter(c) | tf.exit_(c);
+    double *ns[3], u[64], y[64], total = 0;
+    for (int k = 0; k < 3; k++) ns[k] = calloc(n, sizeof(double));
+    for (int step = 0; step < n; step++) {
+        double t = step * 5e-4;
+        for (size_t i = 0; i < n_in; i++) u[i] = 1e-3 * (i + 1) * sin(40.0 * t);
+        double t0 = now_ns();
+        status |= tf.setr(c, in, n_in, u);
+        double t1 = now_ns();
+        status |= tf.step(c, t, 5e-4, 1);
+        double t2 = now_ns();
+        status |= tf.getr(c, out, n_out, y);
+        double t3 = now_ns();
+        ns[0][step] = t1 - t0;
+        ns[1][step] = t2 - t1;
+        ns[2][step] = t3 - t2;
+        for (size_t i = 0; i < n_out; i++) total += y[i];
+    }
+    report("fmi2SetReal", ns[0], n);
+    report("fmi2DoStep", ns[1], n);
+    report("fmi2GetReal", ns[2], n);
+    printf("STATUS %d\nSUM %.17g\n", status, total);
+    tf.terminate(c);
+    tf.free_(c);
+    printf("DONE\n");
+    return 0;
+}
+
 int main(int argc, char **argv) {
     if (argc >= 2 && !strcmp(argv[1], "threads")) return threads(argc, argv);
+    if (argc >= 2 && !strcmp(argv[1], "bench")) return bench(argc, argv);
     if (argc != 2) { fprintf(stderr, "usage: see tests/chost/chost.c\n"); return 2; }
     return script(argv[1]);
 }
