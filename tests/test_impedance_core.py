@@ -334,3 +334,20 @@ def test_a_miss_without_scipy_is_a_clear_error(monkeypatch, fresh_cache):
     monkeypatch.setitem(sys.modules, "fracimp_fmu.fractional.fit", None)  # import fails as in a numpy-only FMU
     with pytest.raises(ValueError, match=r"no precomputed fit of s\^-0.5 for band \(3, 30\) Hz.*needs"):
         cache.integrator_filter(0.5, (3.0, 30.0))
+
+
+def test_core_states_stay_python_floats():
+    """The ticks run on Python floats (numpy scalars cost several times more per operation): after steps
+    with Python-float inputs every state entry holds only floats (ints for counters), and get_state gives
+    float64/int64 arrays."""
+    from fracimp_fmu.control.dob import DobPowerAssist
+
+    for core in (FractionalImpedance(), DobPowerAssist(K_m=50.0, q=1.5), MotorPlant()):
+        for k in range(8):
+            if isinstance(core, MotorPlant):
+                core.step(1e-4, 0.1 * k, 1.0)
+            else:
+                core.step(k * 5e-4, 5e-4, [0.001 * k, 0.01][: len(core.INPUTS)])
+        for key, values in core.state.items():
+            assert {type(v) for v in values} <= {float, int}, (type(core).__name__, key, values)
+        assert {a.dtype.kind for a in core.get_state().values()} <= {"f", "i"}

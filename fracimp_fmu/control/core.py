@@ -8,8 +8,8 @@ slicing or call on arrays this small (more with a multithreaded BLAS on a busy m
 tens of nanoseconds, and a controller FMU runs thousands of ticks per simulated second.
 """
 
-import math
 from dataclasses import dataclass
+from math import ceil
 from operator import mul
 
 import numpy as np
@@ -193,8 +193,8 @@ class MultirateCore:
         """
         # ticks.ticks_in, inlined: this runs at every communication step.
         t0, fast = self.t0, self.fast_period
-        first = math.ceil((t - t0) / fast - TICK_TOL)
-        end = math.ceil((t + h - t0) / fast - TICK_TOL)
+        first = ceil((t - t0) / fast - TICK_TOL)
+        end = ceil((t + h - t0) / fast - TICK_TOL)
         st = self.state
         k_next = st["k"]
         if end > first and first != k_next[0]:
@@ -207,7 +207,7 @@ class MultirateCore:
             sample = k % m == 0
             if sample:
                 held[:] = u
-            y[:] = self._tick(sample, held)
+            y[:] = self._tick(sample, held)  # the tick reads st["k"][0] == k
             k_next[0] = k + 1
         return y[:]
 

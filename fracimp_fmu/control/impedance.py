@@ -53,26 +53,27 @@ def derivative_filter(f_d, T):
 
 class _Biquad:
     """Direct-form-II realisation of the derivative rows ``s H``, ``s^2 H`` of :func:`derivative_filter`,
-    memory in a core's state dict."""
+    memory in a core's state dict. ``run(state, u) -> (s H u, s^2 H u)`` after the sample ``u``."""
 
     def __init__(self, name, num, den):
         self.key, self.num, self.a = name, num, den[1:]
-        self._a1, self._a2 = float(den[1]), float(den[2])
         self._dc = 1.0 + float(self.a.sum())  # A(1): the memory of a constant input u0 is u0 / A(1)
-        (_, _, _), (self._v0, self._v1, self._v2), (self._c0, self._c1, self._c2) = \
-            np.asarray(num, dtype=float).tolist()
+        self.run = _biquad_run(name, float(den[1]), float(den[2]), *np.asarray(num, dtype=float)[1:].ravel().tolist())
 
     def init_state(self, state, u0=0.0):
         # Memory at the steady state of a constant input u0 (bumpless start at any position).
         state[self.key] = [u0 / self._dc] * 2
 
-    def __call__(self, state, u):
-        """``(s H u, s^2 H u)`` after the sample ``u``."""
-        wh = state[self.key]
+
+def _biquad_run(key, a1, a2, v0, v1, v2, c0, c1, c2):
+    # A closure: its coefficients are cell loads, cheaper per tick than attribute loads.
+    def run(state, u):
+        wh = state[key]
         w1, w2 = wh
-        w = u - (self._a1 * w1 + self._a2 * w2)
+        w = u - (a1 * w1 + a2 * w2)
         wh[0], wh[1] = w, w1
-        return self._v0 * w + (self._v1 * w1 + self._v2 * w2), self._c0 * w + (self._c1 * w1 + self._c2 * w2)
+        return v0 * w + (v1 * w1 + v2 * w2), c0 * w + (c1 * w1 + c2 * w2)
+    return run
 
 
 def _as_multirate(filt, m):
@@ -271,8 +272,8 @@ class FractionalImpedance(MultirateCore):
                 xr[0] += 0.5 * self.T_in * (v_ref + xr[1])  # Tustin integral of v_ref
             xr[1] = v_ref
             e_x = xr[0] - x
-            e_v, e_a = self._de(st, e_x)
-            v_r, a_r = self._dr(st, xr[0])
+            e_v, e_a = self._de.run(st, e_x)
+            v_r, a_r = self._dr.run(st, xr[0])
             F = self.J_n * a_r + self.B_n * v_r + self.M_d * e_a + self.B_d * e_v  # (J_n s + B_n) v_ref + ...
             if self.r == 1.0:
                 F += self.K_d * e_x  # exact I_1: K_d (x_ref - x)

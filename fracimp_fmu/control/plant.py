@@ -15,12 +15,7 @@ __all__ = ["MotorPlant", "zoh_step"]
 
 def zoh_step(M, B, h, x, v, F):
     """Exact state after ``h`` seconds with the total force ``F`` held constant; returns ``(x, v)``."""
-    if B == 0.0:
-        return x + v * h + 0.5 * F * h * h / M, v + F * h / M
-    tau = M / B
-    g = -math.expm1(-h / tau)  # 1 - exp(-h/tau), accurate for small h/tau
-    v_inf = F / B
-    return x + v_inf * h + (v - v_inf) * tau * g, v + (v_inf - v) * g
+    return tuple(MotorPlant(M, B, x, v).step(h, F, 0.0))
 
 
 class MotorPlant:
@@ -57,6 +52,9 @@ class MotorPlant:
         self.B = nonnegative("B", B, "N s/m")
         self.x0 = finite("x0", x0)
         self.v0 = finite("v0", v0)
+        # step size -> (tau (1 - exp(-h/tau)), 1 - exp(-h/tau)): a master's steps take a few values (its
+        # times are integer ticks / 1e9, so the same step differs by an ulp from one point to the next)
+        self._factors = {}
         self.reset()
 
     def reset(self):
@@ -77,7 +75,20 @@ class MotorPlant:
     def step(self, h, F_m, F_h):
         """Advance ``h`` seconds with both forces [N] held; returns ``[x, v]`` (a new list)."""
         xv = self.state["xv"]
-        xv[:] = zoh_step(self.M, self.B, h, xv[0], xv[1], F_m + F_h)
+        x, v = xv
+        F = F_m + F_h
+        if self.B == 0.0:
+            xv[0], xv[1] = x + v * h + 0.5 * F * h * h / self.M, v + F * h / self.M
+            return xv[:]
+        factors = self._factors.get(h)
+        if factors is None:
+            g = -math.expm1(-h * self.B / self.M)  # 1 - exp(-h/tau), accurate for small h/tau
+            if len(self._factors) >= 64:
+                self._factors.clear()
+            factors = self._factors[h] = (self.M / self.B * g, g)
+        tau_g, g = factors
+        v_inf = F / self.B
+        xv[0], xv[1] = x + v_inf * h + (v - v_inf) * tau_g, v + (v_inf - v) * g
         return xv[:]
 
     def get_state(self):

@@ -358,13 +358,7 @@ class CoreSlave(Fmi2Slave):
 
     def do_step(self, current_time, step_size):
         """``fmi2DoStep``: True -> fmi2OK; False -> fmi2Discard (the step was not taken, see module doc)."""
-        return self._step(current_time, step_size, None)
-
-    def fast_step(self, t, h, u):
-        """The loader's fused ``fmi2DoStep`` (:mod:`.fastpath`): take the inputs ``u`` (finite, in the order
-        of the core's INPUTS; the loader checked them), step, and return the outputs (a list, in the order
-        of the core's OUTPUTS), or None if the step was refused or failed (fmi2Discard, logged)."""
-        return self._y if self._step(t, h, u) else None
+        return self.fast_step(current_time, step_size, None) is not None
 
     def fast_value_references(self):
         """``(input_vrs, output_vrs)`` of :meth:`fast_step`'s inputs and outputs, in their order."""
@@ -379,7 +373,11 @@ class CoreSlave(Fmi2Slave):
             return None
         return self._u[:], self._y[:]
 
-    def _step(self, t, h, fused_inputs):
+    def fast_step(self, t, h, fused_inputs):
+        """The loader's fused ``fmi2DoStep`` (:mod:`.fastpath`): take the inputs ``fused_inputs`` (finite, in
+        the order of the core's INPUTS; the loader checked them; None: the inputs as set, checked here),
+        step, and return the outputs (a list, in the order of the core's OUTPUTS), or None if the step was
+        refused or failed (fmi2Discard, logged)."""
         # One frame and a few comparisons for a good step (it runs thousands of times per simulated
         # second); every message is built only on an error.
         try:
@@ -388,38 +386,38 @@ class CoreSlave(Fmi2Slave):
                     raise ValueError(f"the loader passed {len(fused_inputs)} inputs, not {len(self._u)}")
                 self._u[:] = fused_inputs
             if self._phase != STEP or self._error is not None:
-                return self._refuse(t, h)
+                return self._refuse_step(t, h)
             if not (h >= 0.0 and isfinite(t) and isfinite(h)):
-                return self._refuse(t, h, "the time must be finite and the step size finite and >= 0")
+                return self._refuse_step(t, h, "the time must be finite and the step size finite and >= 0")
             t_next = self._t_next
             if t != t_next and abs(t - t_next) > _CONTINUITY_TOL * self._h_prev \
                     and abs(t - t_next) > 8 * math.ulp(t_next):
-                return self._refuse(t, h, f"the step must start where the last one ended, at t = {t_next!r} s "
+                return self._refuse_step(t, h, f"the step must start where the last one ended, at t = {t_next!r} s "
                                           f"(or at a restored FMU state)")
             u = self._u
             if fused_inputs is None and not all(map(isfinite, u)):
                 p, value = next((p, v) for p, v in zip(self._inputs, u) if not isfinite(v))
-                return self._refuse(t, h, f"input {p.name} = {value!r} [{p.unit}] is outside the allowed range "
+                return self._refuse_step(t, h, f"input {p.name} = {value!r} [{p.unit}] is outside the allowed range "
                                           f"(-inf, inf) (it must be finite)")
             try:  # both kinds of core return their outputs after the step (a new list)
                 y = self._core.step(t, h, u) if self._multirate else self._core.step(h, *u)
             except ValueError as e:  # the core refuses before it changes anything
-                return self._refuse(t, h, str(e))
+                return self._refuse_step(t, h, str(e))
             self._t_next = t + h
             self._h_prev = h
             self._y = y
-            if all(map(isfinite, y)):
-                return True
+            if isfinite(sum(y)) or all(map(isfinite, y)):  # one sum for the usual case (a finite sum overflows)
+                return y
             p, value = next((p, v) for p, v in zip(self._core.OUTPUTS, y) if not isfinite(v))
             self._fail(f"{_call(t, h)}: output {p.name} became {value!r}: the model diverged "
                        f"(unstable loop or filter)")
-            return False
+            return None
         except BaseException as e:
             self._internal("fmi2DoStep", e)
-            return False
+            return None
 
-    def _refuse(self, t, h, reason=None):
-        """Log why ``fmi2DoStep(t, h)`` is not taken; returns False (fmi2Discard)."""
+    def _refuse_step(self, t, h, reason=None):
+        """Log why ``fmi2DoStep(t, h)`` is not taken; returns None (fmi2Discard)."""
         call = _call(t, h)
         if self._phase != STEP:
             earlier = f"; earlier error: {self._error}" if self._error is not None else ""
@@ -429,7 +427,7 @@ class CoreSlave(Fmi2Slave):
             self._log_error(f"{call}: refused because of an earlier error: {self._error}")
         else:
             self._log_error(f"{call}: {reason}; the step was not taken")
-        return False
+        return None
 
     # ------------------------------------------------------------------ FMU state (whole state, bit-exact)
     def _get_fmu_state(self):
