@@ -4,7 +4,8 @@
 separately as ``total_s``). The same FMUs and schedule in every master: MotorPlant every 0.1 ms, FractionalImpedance every 0.5 ms,
 Jacobi transfer, a constant 1 N human force, 10 s simulated (100,000 plant steps):
 
-- our master (native kernel) and our master's Python loop;
+- our master (native kernel), the same with the FMUs' loader fast path off (``FRACIMP_LOADER_FASTPATH=0``:
+  every call through pythonfmu's binary), and our master's Python loop;
 - a minimal C master (bench/cmaster.c, compiled with gcc, dlopening the same FMU binaries, run with an
   empty environment): the floor of what the FMUs themselves cost; and the same on pythonfmu's plain
   binary (runtime preloaded), which creates and destroys a Python thread state on every call;
@@ -77,9 +78,9 @@ def child(kind, fmus, stop):
     raise ValueError(kind)
 
 
-def run_child(kind, fmus, stop):
+def run_child(kind, fmus, stop, env=None):
     out = subprocess.run([sys.executable, __file__, "--child", kind, "--fmus", str(fmus), "--stop", str(stop)],
-                         capture_output=True, text=True)
+                         capture_output=True, text=True, env=None if env is None else {**os.environ, **env})
     for line in out.stdout.splitlines():
         if line.startswith(TAG):
             return json.loads(line[len(TAG):])
@@ -147,6 +148,9 @@ def main(argv=None):
         for kind in ("ours", "ours-python", "libcosim"):
             print(f"running {kind} ...", file=sys.stderr, flush=True)
             results[kind] = run_child(kind, fmus, stop)
+        print("running ours without the loader's fast path (every call through pythonfmu) ...", file=sys.stderr,
+              flush=True)
+        results["ours_without_fastpath"] = run_child("ours", fmus, stop, env={"FRACIMP_LOADER_FASTPATH": "0"})
         print("running C master ...", file=sys.stderr, flush=True)
         results["c_master"] = c_master(fmus, stop, work)
         print("running C master on pythonfmu's plain binary (a thread state per call) ...", file=sys.stderr,
@@ -169,12 +173,15 @@ def main(argv=None):
         "ours_over_c_master": results["ours"]["wall_s"] / c,
         "ours_python_over_c_master": results["ours-python"]["wall_s"] / c,
         "libcosim_over_ours": results["libcosim"]["wall_s"] / results["ours"]["wall_s"],
+        "without_fastpath_over_ours": results["ours_without_fastpath"]["wall_s"] / results["ours"]["wall_s"],
         "c_fmus_libcosim_over_ours": cf["libcosim"]["wall_s"] / cf["ours"]["wall_s"],
     }
     results["memory_growth_mb"] = rss[-1][1] - rss[len(rss) // 10][1]
-    results["same_x_final"] = {k: results[k]["x_final"] for k in ("ours", "ours-python", "libcosim", "c_master")}
+    results["same_x_final"] = {k: results[k]["x_final"] for k in ("ours", "ours_without_fastpath", "ours-python",
+                                                                   "libcosim", "c_master")}
     per_step = {k: 1e6 * results[k]["wall_s"] / results["plant_steps"]
-                for k in ("ours", "ours-python", "libcosim", "c_master", "c_master_plain_pythonfmu")}
+                for k in ("ours", "ours_without_fastpath", "ours-python", "libcosim", "c_master",
+                          "c_master_plain_pythonfmu")}
     results["us_per_plant_step"] = per_step
     args.out.parent.mkdir(parents=True, exist_ok=True)
     args.out.write_text(json.dumps(results, indent=2))
