@@ -1,4 +1,5 @@
-"""Discrete-time controller and plant cores (pure numpy, no FMI): the truth the FMUs wrap (paper §III–IV)."""
+"""Discrete-time controller and plant cores (plain Python and numpy, no FMI): the truth the FMUs wrap
+(paper §III–IV)."""
 
 from .core import MultirateCore, Param, Port, TickFilter
 from .loop import LoopResult, simulate_loop

@@ -79,8 +79,9 @@ def _compile_tick(keys, num, den_tail, scale):
 
     Up to :data:`_UNROLL_MAX` coefficients it is straight-line Python (exec'd once per filter): the sums of
     products are written out term by term and added left to right as ``sum(map(mul, ...))`` adds them, so
-    the result is the same (to the bit, but for the sign of a zero sum); a fitted filter has 4-10 coefficients, and the unrolled form costs a
-    third as much per tick. The coefficients are names in the function's globals, never printed floats.
+    the result is the same (to the bit, but for the sign of a zero sum); a fitted filter has 4-10
+    coefficients, and the unrolled form costs a third as much per tick. The coefficients are names in the
+    function's globals, never printed floats.
     """
     ku, ky = keys
     if len(num) + len(den_tail) > _UNROLL_MAX:

@@ -1,4 +1,4 @@
-"""Fractional-order impedance controller core (paper §III, Fig. 5/6, Eq. 9), pure numpy.
+"""Fractional-order impedance controller core (paper §III, Fig. 5/6, Eq. 9), plain Python and numpy.
 
 ``F_m = (J_n s + B_n) v_ref + C(s) (v_ref - v)`` with ``C(s) = M_d s + B_d + K_d I_r(s)``; the velocity is
 estimated from the sampled position only. On the plant ``M v' = F_m + F_h - B v`` with ``J_n = M``,

@@ -135,7 +135,7 @@ class CoreSlave(Fmi2Slave):
                              if s.causality == "input" and s.type == "Real"}
         self._real_outputs = {vr: self._output_index[s.name] for vr, s in self._by_vr.items()
                               if s.name in self._output_index and s.type == "Real"}
-        fastpath.offer(self)  # the loader's fast path calls do_step, set_real and get_real directly
+        fastpath.offer(self)  # the loader calls this slave's hooks itself (fastpath.py)
 
     # ------------------------------------------------------------------ class-level facts (build time)
     @classmethod
