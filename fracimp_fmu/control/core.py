@@ -9,15 +9,14 @@ tens of nanoseconds, and a controller FMU runs thousands of ticks per simulated 
 """
 
 from dataclasses import dataclass
-from math import ceil
 from operator import mul
 
 import numpy as np
 
 from ..checks import finite, integer_at_least, positive
-from .ticks import TICK_TOL
+from .ticks import ticks_in
 
-__all__ = ["MultirateCore", "Param", "Port", "TickFilter"]
+__all__ = ["MultirateCore", "Param", "Port", "TickFilter", "restored_state"]
 
 
 @dataclass(frozen=True)
@@ -119,6 +118,20 @@ def _compile_tick(keys, num, den_tail, scale):
     return namespace["tick"]
 
 
+def restored_state(reference, state):
+    """A core's state dict (lists) from ``state`` (arrays by key, as a core's ``get_state`` gives them), after
+    checking it against ``reference`` (the core's own ``get_state``): the same keys, and for each the same
+    shape and dtype, else ``ValueError`` naming what differs. Nothing is changed on an error."""
+    if set(state) != set(reference):
+        raise ValueError(f"state keys {sorted(state)} do not match {sorted(reference)}")
+    arrays = {key: np.asarray(value) for key, value in state.items()}
+    for key, a in arrays.items():
+        ref = reference[key]
+        if a.shape != ref.shape or a.dtype != ref.dtype:
+            raise ValueError(f"state {key!r} has shape/dtype {a.shape}/{a.dtype}, expected {ref.shape}/{ref.dtype}")
+    return {key: a.tolist() for key, a in arrays.items()}
+
+
 class MultirateCore:
     """Common tick machinery of the controller cores.
 
@@ -192,19 +205,16 @@ class MultirateCore:
         The first tick run must be the next tick due: a step that skips or repeats ticks raises
         ``ValueError``. Returns the held outputs after the step (a new list).
         """
-        # ticks.ticks_in, inlined: this runs at every communication step.
-        t0, fast = self.t0, self.fast_period
-        first = ceil((t - t0) / fast - TICK_TOL)
-        end = ceil((t + h - t0) / fast - TICK_TOL)
+        ticks = ticks_in(t, h, self.t0, self.fast_period)
         st = self.state
         k_next = st["k"]
-        if end > first and first != k_next[0]:
+        if ticks and ticks.start != k_next[0]:
             raise ValueError(
-                f"step from t = {t!r} s starts at tick {first}, but the next tick due is "
+                f"step from t = {t!r} s starts at tick {ticks.start}, but the next tick due is "
                 f"{self.tick} (t = {self.time!r} s): steps must follow each other"
             )
         held, y, m = st["u"], st["y"], self.rate_ratio
-        for k in range(first, end):
+        for k in ticks:
             sample = k % m == 0
             if sample:
                 held[:] = u
@@ -219,18 +229,7 @@ class MultirateCore:
 
     def set_state(self, state):
         """Restore a state from :meth:`get_state` (keys, shapes and dtypes must match)."""
-        reference = self.get_state()
-        if set(state) != set(reference):
-            raise ValueError(f"state keys {sorted(state)} do not match {sorted(reference)}")
-        for key, value in state.items():
-            value = np.asarray(value)
-            ref = reference[key]
-            if value.shape != ref.shape or value.dtype != ref.dtype:
-                raise ValueError(f"state[{key!r}] has shape/dtype {value.shape}/{value.dtype}, "
-                                 f"expected {ref.shape}/{ref.dtype}")
-        # In place: blocks may hold on to their lists.
-        for key, value in state.items():
-            self.state[key][:] = np.asarray(value).tolist()
+        self.state = restored_state(self.get_state(), state)
 
     def _init_state(self, state):
         raise NotImplementedError

@@ -8,7 +8,7 @@ import math
 import numpy as np
 
 from ..checks import finite, nonnegative, positive
-from .core import Param, Port
+from .core import Param, Port, restored_state
 
 __all__ = ["MotorPlant", "zoh_step"]
 
@@ -95,12 +95,5 @@ class MotorPlant:
         return {key: np.array(value, dtype=float) for key, value in self.state.items()}
 
     def set_state(self, state):
-        if set(state) != set(self.state):
-            raise ValueError(f"state keys {sorted(state)} do not match {sorted(self.state)}")
-        for key, value in state.items():
-            value = np.asarray(value)
-            if value.shape != (len(self.state[key]),) or value.dtype != float:
-                raise ValueError(f"state[{key!r}] has shape/dtype {value.shape}/{value.dtype}, "
-                                 f"expected ({len(self.state[key])},)/float64")
-        for key, value in state.items():
-            self.state[key][:] = np.asarray(value).tolist()
+        """Restore a state from :meth:`get_state` (keys, shapes and dtypes must match)."""
+        self.state = restored_state(self.get_state(), state)

@@ -805,7 +805,8 @@ static int io_set(Instance *in, const fmi2ValueReference vr[], size_t n, const f
     return 1;
 }
 
-/* fmi2GetReal of inputs and outputs only, from the loader's copy; 0 if a reference is neither. */
+/* fmi2GetReal of inputs and outputs only, from the loader's copy; 0 if a reference is neither (the values
+ * written so far are then overwritten by the plain call). */
 static int io_get(Instance *in, const fmi2ValueReference vr[], size_t n, fmi2Real v[]) {
     size_t all = in->io.n_in + in->io.n_out;
     if (n && (!vr || !v)) return 0;
@@ -813,10 +814,6 @@ static int io_get(Instance *in, const fmi2ValueReference vr[], size_t n, fmi2Rea
         size_t j = 0;
         while (j < all && in->io.in_vr[j] != vr[i]) j++; /* out_vr follows in_vr, y follows u */
         if (j == all) return 0;
-    }
-    for (size_t i = 0; i < n; i++) {
-        size_t j = 0;
-        while (in->io.in_vr[j] != vr[i]) j++;
         v[i] = in->io.u[j];
     }
     return 1;

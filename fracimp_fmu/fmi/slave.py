@@ -476,8 +476,10 @@ class CoreSlave(Fmi2Slave):
         if info["core"]:
             key = self._key(values, t0)
             core = self._core if self._core is not None and key == self._core_key else self._make_core(values, t0)
-            _check_state(core.get_state(), arrays)
-            core.set_state(arrays)
+            try:
+                core.set_state(arrays)  # checked first: a refused state changes nothing
+            except ValueError as e:
+                raise StateFormatError(f"core {e}") from None
         else:
             key = None
         self._phase, self._error, self._t0 = info["phase"], info["error"], t0
@@ -506,17 +508,6 @@ class CoreSlave(Fmi2Slave):
 
 def _call(t, h):
     return f"fmi2DoStep(t = {t!r} s, h = {h!r} s)"
-
-
-def _check_state(reference, arrays):
-    """Refuse a core state whose keys, shapes or dtypes differ from the running core's."""
-    if set(arrays) != set(reference):
-        raise StateFormatError(f"core state keys {sorted(arrays)} do not match {sorted(reference)}")
-    for key, ref in reference.items():
-        a = arrays[key]
-        if a.shape != ref.shape or a.dtype != ref.dtype:
-            raise StateFormatError(f"core state {key!r} has shape/dtype {a.shape}/{a.dtype}, "
-                                   f"expected {ref.shape}/{ref.dtype}")
 
 
 def tick_filters(core):
