@@ -9,14 +9,18 @@ fixed-step master the ``description`` must be ``oms-ma`` (SystemWC.cpp ``setSolv
 deprecated content (Model.cpp ``importFromSnapshot``). These rules are restated here as the test's truth.
 """
 
+import io
 import re
 import xml.etree.ElementTree as ET
 import zipfile
 
+import numpy as np
+import pytest
 from fmpy.ssp.ssd import read_ssd
 
 from cfmu.build import build_c_fmu
-from fracimp_fmu.cosim.export import identifiers, to_ssp
+from cfmu3.build import build_fmu3
+from fracimp_fmu.cosim.export import identifiers, to_osp, to_ssp
 from fracimp_fmu.cosim.system import Signal, System
 
 OMS_IDENT = re.compile(r"^[a-zA-Z][a-zA-Z0-9_]*$")
@@ -24,6 +28,7 @@ NS = {"ssd": "http://ssp-standard.org/SSP1/SystemStructureDescription",
       "ssc": "http://ssp-standard.org/SSP1/SystemStructureCommon",
       "oms": "https://raw.githubusercontent.com/OpenModelica/OMSimulator/master/schema/oms.xsd",
       "fracimp": "urn:fracimp-fmu:ssp"}
+SSV = "http://ssp-standard.org/SSP1/SystemStructureParameterValues"
 
 
 def _system(fmu, names=("a", "b"), steps=(1e-3, 5e-3)):
@@ -77,3 +82,39 @@ def test_fixed_step_is_the_common_divisor_of_the_steps(tmp_path):
     assert root.get("name") == "loop"
     [oms] = root.findall(".//oms:FixedStepMaster", NS)
     assert float(oms.get("stepSize")) == 2e-4
+
+
+def test_fmi3_fmus_and_linear_tables_export_as_ssp_1_0(tmp_path):
+    fmu = build_fmu3(tmp_path)  # Float64, Int32, Boolean variables and two Clocks
+    (tmp_path / "w.csv").write_text("time,w\n0.05,1.5\n0.1,-2.0\n")
+    system = System(start_time=0.0, stop_time=0.2).add("s", fmu, 5e-4, a=0.25)
+    system.drive("s.u", 0.5).drive("s.w", Signal("table", {"file": str(tmp_path / "w.csv"), "column": "w"}))
+    ssp = to_ssp(system, tmp_path / "s.ssp")
+    ssd = read_ssd(str(ssp), validate=True)
+    component, table = ssd.system.elements
+    assert (table.name, table.type) == ("table_s_w", "application/table")
+    assert [(c.startElement, c.startConnector, c.endElement, c.endConnector) for c in ssd.system.connections] \
+        == [("table_s_w", "y", "s", "w")]
+    with zipfile.ZipFile(ssp) as z:
+        rows = z.read(table.source).decode()
+        root = ET.fromstring(z.read("SystemStructure.ssd"))
+    types = {e.get("name"): [(c.get("name"), c.get("kind"), c[0].tag.split("}")[1])
+                             for c in e.iterfind("ssd:Connectors/ssd:Connector", NS)]
+             for e in root.iterfind("ssd:System/ssd:Elements/ssd:Component", NS)}
+    assert types == {"s": [("u", "input", "Real"), ("y", "output", "Real"), ("n", "output", "Integer"),
+                           ("w", "input", "Real"), ("on", "input", "Boolean")],  # no Clock in SSP 1.0
+                     "table_s_w": [("y", "output", "Real")]}
+    assert rows == "time,y\n0.0,1.5\n0.05,1.5\n0.1,-2.0\n0.2,-2.0\n"  # held at both ends, as the master holds it
+    t = np.linspace(0.0, 0.2, 41)
+    times, values = np.loadtxt(io.StringIO(rows), delimiter=",", skiprows=1, unpack=True)
+    assert np.array_equal(np.interp(t, times, values), system.inputs["s.w"].evaluate(t))
+    bound = {p.get("name"): [(v.tag.split("}")[1], v.get("value")) for v in p]
+             for p in root.iterfind(".//ssv:Parameter", NS | {"ssv": SSV})}
+    assert bound == {"a": [("Real", "0.25")], "u": [("Real", "0.5")]}
+    system.inputs["s.w"] = Signal("table", {"file": str(tmp_path / "w.csv"), "column": "w", "interpolation": "hold"})
+    with pytest.raises(ValueError, match=r"input 's.w' is driven by a table signal \(hold interpolation\), which an "
+                                         r"SSP file cannot hold; only constant inputs and tables with linear"):
+        to_ssp(system, tmp_path / "t.ssp")
+    system.inputs["s.w"] = Signal("table", {"file": str(tmp_path / "w.csv"), "column": "w"})
+    with pytest.raises(ValueError, match=r"which an OSP file cannot hold; only constant inputs export"):
+        to_osp(system, tmp_path / "osp")

@@ -1,7 +1,13 @@
 """Export a system so other tools run it: SSP 1.0 (``.ssp``) and the OSP system structure libcosim reads.
 
-Parameter overrides and *constant* input signals become initial values / parameter bindings. Time-varying
-signals have no place in either format: exporting a system that has one raises ``ValueError`` naming it.
+Parameter overrides and *constant* input signals become initial values / parameter bindings. In SSP, a
+*table* signal with linear interpolation becomes a table component (``application/table``, its CSV under
+``resources/``, held at its first and last value outside its rows, as our master does), the component
+OMSimulator interpolates linearly. Other time-varying signals have no place in either format: exporting a
+system that has one raises ``ValueError`` naming it.
+
+FMI 3.0 FMUs export too: their variables' types become SSP 1.0 connector types (``Float32``/``Float64``
+``Real``, the integer types ``Integer``); a ``Clock`` has no SSP 1.0 type and no connector.
 
 The SSP file is plain SSP 1.0 (it validates against the standard's schema) and also loads in OMSimulator,
 which asks more of it than the standard does:
@@ -34,29 +40,57 @@ _OUR_NS = "urn:fracimp-fmu:ssp"
 _IDENT = re.compile(r"[A-Za-z][A-Za-z0-9_]*")
 
 
-def _initial_values(system, descriptions):
-    """``{instance: [(variable, type, value)]}`` from parameters and constant signals."""
+# SSP 1.0 types of FMI 2.0 and 3.0 variable types (SSP 1.0 predates FMI 3.0 and has no Clock)
+_SSP_TYPE = {"Real": "Real", "Float32": "Real", "Float64": "Real", "Boolean": "Boolean", "String": "String",
+             "Binary": "Binary", "Integer": "Integer", "Enumeration": "Integer",
+             **{f"{s}Int{n}": "Integer" for s in ("", "U") for n in (8, 16, 32, 64)}}
+
+
+def _initial_values(system, descriptions, tables=False):
+    """``{instance: [(variable, type, value)]}`` from parameters and constant signals; with ``tables``,
+    targets driven by a linear table signal are left out (the caller connects them to a table)."""
     values = {i.name: [] for i in system.instances}
     for inst in system.instances:
         md_vars = {v.name: v for v in descriptions[inst.name].modelVariables}
         for name, value in inst.parameters.items():
             values[inst.name].append((name, md_vars[name].type, value))
     for target, signal in system.inputs.items():
+        if tables and _is_linear_table(signal):
+            continue
         if signal.kind != "constant":
-            raise ValueError(f"input {target!r} is driven by a {signal.kind} signal, which SSP/OSP files cannot "
-                             f"hold; only constant inputs export")
+            kind = f"{signal.kind} signal" + (f" ({signal.params['interpolation']} interpolation)"
+                                              if signal.kind == "table" else "")
+            raise ValueError(f"input {target!r} is driven by a {kind}, which {'an SSP' if tables else 'an OSP'} "
+                             f"file cannot hold; only constant inputs"
+                             f"{' and tables with linear interpolation' if tables else ''} export")
         inst, _, var = target.partition(".")
         values[inst].append((var, "Real", signal.params["value"]))
     return values
 
 
+def _is_linear_table(signal):
+    return signal.kind == "table" and signal.params["interpolation"] == "linear"
+
+
+def _table_csv(signal, start_time, stop_time):
+    """The CSV of a table signal for an SSP table component: its rows, and its end values held at the start
+    and stop times when its rows do not reach them."""
+    times, values = signal.rows
+    rows = list(zip(times.tolist(), values.tolist()))
+    if rows[0][0] > start_time:
+        rows.insert(0, (start_time, rows[0][1]))
+    if rows[-1][0] < stop_time:
+        rows.append((stop_time, rows[-1][1]))
+    return rows
+
+
 def _value_xml(ns, vtype, value):
+    vtype = _SSP_TYPE[vtype]
     if vtype == "Boolean":
         value = "true" if value else "false"
     elif vtype == "Real":
         value = repr(float(value))
-    tag = "Integer" if vtype == "Enumeration" else vtype
-    return f"<{ns}{tag} value={quoteattr(str(value))}/>"
+    return f"<{ns}{vtype} value={quoteattr(str(value))}/>"
 
 
 def to_osp(system, path, copy_fmus=False):
@@ -143,9 +177,11 @@ def to_ssp(system, path, name=None):
     descriptions, problems = read_descriptions(system)
     if problems:
         raise ValueError("; ".join(problems))
-    values = _initial_values(system, descriptions)
+    values = _initial_values(system, descriptions, tables=True)
     model = identifiers([name or path.stem])[name or path.stem]
     ident = identifiers([i.name for i in system.instances], taken={"root"})
+    tables = {target: signal for target, signal in system.inputs.items() if _is_linear_table(signal)}
+    table_ident = identifiers([f"table_{t}" for t in tables], taken={"root", *ident.values()})
     base = _base_step([i.step for i in system.instances])
     lines = ['<?xml version="1.0" encoding="UTF-8"?>',
              f'<ssd:SystemStructureDescription version="1.0" name={quoteattr(model)}',
@@ -162,13 +198,13 @@ def to_ssp(system, path, name=None):
         lines.append(f"      <ssd:Component name={quoteattr(ident[inst.name])} "
                      f"type=\"application/x-fmu-sharedlibrary\" source={quoteattr(resources[str(fmu)])}>")
         md_vars = {v.name: v for v in descriptions[inst.name].modelVariables}
-        ports = [v for v in descriptions[inst.name].modelVariables if v.causality in ("input", "output")]
+        ports = [v for v in descriptions[inst.name].modelVariables
+                 if v.causality in ("input", "output") and v.type in _SSP_TYPE]
         if ports:
             lines.append("        <ssd:Connectors>")
             for v in ports:
-                tag = "Integer" if v.type == "Enumeration" else v.type
                 lines.append(f"          <ssd:Connector name={quoteattr(v.name)} kind={quoteattr(v.causality)}>"
-                             f"<ssc:{tag}/></ssd:Connector>")
+                             f"<ssc:{_SSP_TYPE[v.type]}/></ssd:Connector>")
             lines.append("        </ssd:Connectors>")
         if values[inst.name]:
             lines += ["        <ssd:ParameterBindings>", "          <ssd:ParameterBinding>",
@@ -183,13 +219,24 @@ def to_ssp(system, path, name=None):
                       "            </ssd:ParameterValues>", "          </ssd:ParameterBinding>",
                       "        </ssd:ParameterBindings>"]
         lines.append("      </ssd:Component>")
+    csvs = {}
+    for target, signal in tables.items():
+        component = table_ident[f"table_{target}"]
+        csvs[f"resources/{component}.csv"] = _table_csv(signal, system.start_time, system.stop_time)
+        lines += [f"      <ssd:Component name={quoteattr(component)} type=\"application/table\" "
+                  f"source=\"resources/{component}.csv\">",
+                  '        <ssd:Connectors><ssd:Connector name="y" kind="output"><ssc:Real/></ssd:Connector>'
+                  "</ssd:Connectors>",
+                  "      </ssd:Component>"]
     lines.append("    </ssd:Elements>")
-    if system.connections:
+    links = [(*c.source.split(".", 1), *c.target.split(".", 1)) for c in system.connections]
+    links += [(f"table_{target}", "y", *target.split(".", 1)) for target in tables]
+    element = ident | table_ident
+    if links:
         lines.append("    <ssd:Connections>")
-        for c in system.connections:
-            (si, _, sv), (ti, _, tv) = c.source.partition("."), c.target.partition(".")
-            lines.append(f"      <ssd:Connection startElement={quoteattr(ident[si])} startConnector={quoteattr(sv)} "
-                         f"endElement={quoteattr(ident[ti])} endConnector={quoteattr(tv)}/>")
+        for se, sc, te, tc in links:
+            lines.append(f"      <ssd:Connection startElement={quoteattr(element[se])} startConnector={quoteattr(sc)} "
+                         f"endElement={quoteattr(element[te])} endConnector={quoteattr(tc)}/>")
         lines.append("    </ssd:Connections>")
     lines += ["    <ssd:Annotations>",
               '      <ssc:Annotation type="org.openmodelica">',
@@ -217,4 +264,6 @@ def to_ssp(system, path, name=None):
         z.writestr("SystemStructure.ssd", "\n".join(lines))
         for fmu, arcname in resources.items():
             z.write(fmu, arcname)
+        for arcname, rows in csvs.items():
+            z.writestr(arcname, "time,y\n" + "".join(f"{t!r},{y!r}\n" for t, y in rows))
     return path

@@ -97,6 +97,13 @@ class Signal:
             return self.params["value"]
         return {"kind": self.kind, **self.args}
 
+    @property
+    def rows(self):
+        """``(times, values)``: the rows of a table signal, as read from its file (arrays)."""
+        if self.kind != "table":
+            raise AttributeError(f"a {self.kind} signal has no rows; only a table signal has")
+        return self._table
+
     def evaluate(self, t):
         """Signal values at times ``t`` [s] (array)."""
         t = np.asarray(t, dtype=float)
