@@ -1,0 +1,207 @@
+"""Our FMUs in other importers, built here from their sources (shared/THIRD-PARTY.md), against the cores.
+
+* fmusim (Reference-FMUs, the commit before 7b3fc08 "Remove fmusim"; one binary loads FMI 2.0 and 3.0 FMUs)
+  at ``FRACIMP_FMUSIM``: the FMI 3.0 standalone builds A and B (B instantiated with eventModeUsed = false,
+  so it ticks by itself), the FMI 2.0 standalone and pythonfmu builds, each alone with the Cross-Check
+  input (fmi/crosscheck.py: sampled on the communication grid, where fmusim's linear interpolation hands
+  the FMU the rows, to an ulp: ``x0 + (t - t0) (x1 - x0) / (t1 - t0)`` at ``t = t1``) against the
+  Cross-Check reference of the core, to 1e-14 of each signal's largest magnitude (fmusim writes
+  ``%.16g``); and B with ``--event-mode-used``, where fmusim never activates a clock, so the controllers
+  never tick.
+* OMSimulator (acb56d9) at ``FRACIMP_OMSIMULATOR``: A alone, its inputs fed by the SSP table components
+  :func:`fracimp_fmu.cosim.export.to_ssp` writes, and the paper's loops through an SSP against our master.
+  OMSimulator's time is a float it accumulates (``time + stepSize``, SystemWC.cpp), so its communication
+  points drift from ``k h`` (by 1.4e-16 s after 400 steps) and its step sizes vary in the last bits: the
+  table interpolates there, so the inputs it hands are not exactly the rows (a controller's outputs are
+  then the core's on those inputs, bit for bit), and the plant's exact discretisation sees those step
+  sizes (so the loops agree to a few 1e-11 of each signal's range, not to the bit).
+
+B does not run in OMSimulator acb56d9 (not tested): its fmi4c types a ``Clock`` as Real and fetches it with
+``fmi3GetFloat64`` for the result file, which our FMUs refuse, and it frees each variable's ``clocks``
+attribute twice when the model is deleted (``double free``, SIGABRT).
+
+Each test is skipped, saying which variable to set, when its tool is not given. The standalone FMUs have
+no Python inside; the pythonfmu FMUs run only in fmusim's process, never in this one.
+"""
+
+import os
+import subprocess
+import tomllib
+import warnings
+from pathlib import Path
+
+import numpy as np
+import pytest
+import scipy.io
+from fmpy.util import read_csv
+
+from fracimp_fmu.cosim import Signal, System, run_system
+from fracimp_fmu.cosim.export import to_ssp
+from fracimp_fmu.cosim.system import system_from_dict
+from fracimp_fmu.fmi.build import SCRIPTS_DIR, load_slave_class
+from fracimp_fmu.fmi.crosscheck import STOP_TIME, reference_run
+from fracimp_fmu.fmi.standalone import build_standalone
+
+FMUSIM = os.environ.get("FRACIMP_FMUSIM")
+OMSIMULATOR = os.environ.get("FRACIMP_OMSIMULATOR")
+needs_fmusim = pytest.mark.skipif(not FMUSIM, reason="needs fmusim: set FRACIMP_FMUSIM to its binary "
+                                                     "(shared/THIRD-PARTY.md)")
+needs_omsimulator = pytest.mark.skipif(not OMSIMULATOR, reason="needs OMSimulator: set FRACIMP_OMSIMULATOR to "
+                                                               "its binary (shared/THIRD-PARTY.md)")
+NAMES = ("FractionalImpedance", "DobPowerAssist", "MotorPlant")
+CONTROLLERS = NAMES[:2]
+ORCHESTRATION = Path(__file__).resolve().parents[1] / "orchestration"
+EMPTY_ENV = {"PATH": "/usr/bin:/bin"}  # what a user's tool sees
+
+
+@pytest.fixture(scope="module")
+def builds(tmp_path_factory):
+    out = tmp_path_factory.mktemp("hosts")
+    built = {"A": build_standalone(out / "A", NAMES, fmi_version=3),
+             "B": build_standalone(out / "B", CONTROLLERS, fmi_version=3, clocks=True),
+             "2": build_standalone(out / "2", NAMES)}
+    return {kind: {p.stem: p for p in paths} for kind, paths in built.items()}
+
+
+@pytest.fixture(scope="module")
+def crosscheck(tmp_path_factory):
+    """model -> (input CSV, reference table, step): the Cross-Check run of each core at its defaults."""
+    out = tmp_path_factory.mktemp("crosscheck")
+    runs = {}
+    for name in NAMES:
+        inputs, reference, step = reference_run(load_slave_class(SCRIPTS_DIR / f"{name}.py"))
+        csv = out / f"{name}_in.csv"
+        with open(csv, "w") as f:
+            f.write(",".join(inputs.dtype.names) + "\n")
+            f.writelines(",".join(repr(float(v)) for v in row) + "\n" for row in inputs)
+        runs[name] = (csv, reference, step)
+    return runs
+
+
+def _run(cmd, cwd):
+    done = subprocess.run(cmd, cwd=cwd, env=EMPTY_ENV, capture_output=True, text=True, timeout=120)
+    return done.returncode, done.stdout + done.stderr
+
+
+def _fmusim(fmu, csv, step, out, *flags):
+    code, log = _run([FMUSIM, "--interface-type", "cs", "--output-interval", repr(step), "--stop-time",
+                      repr(STOP_TIME), "--input-file", str(csv), "--output-file", str(out), *flags, str(fmu)],
+                     out.parent)
+    return code, log, read_csv(str(out)) if out.is_file() and code == 0 else None
+
+
+def _relative(got, want):
+    """The largest difference of each signal, relative to the signal's largest magnitude."""
+    return {n: float(np.abs(got[n] - want[n]).max() / max(np.abs(want[n]).max(), 1e-300))
+            for n in want.dtype.names[1:]}
+
+
+@needs_fmusim
+@pytest.mark.parametrize("kind", ["A", "B", "2", "pythonfmu"])
+def test_fmusim_runs_each_fmu_as_its_core(kind, builds, crosscheck, fmus, tmp_path):
+    paths = {n: fmus[n] for n in NAMES} if kind == "pythonfmu" else builds[kind]
+    for name, fmu in paths.items():
+        csv, reference, step = crosscheck[name]
+        code, log, got = _fmusim(fmu, csv, step, tmp_path / f"{name}.csv")
+        assert code == 0, (name, log)
+        assert len(got) == len(reference) and np.allclose(got["time"], reference["time"], rtol=0, atol=1e-15)
+        assert all(np.ptp(reference[n]) > 0 for n in reference.dtype.names[1:])
+        worst = _relative(got, reference)
+        assert max(worst.values()) < 1e-14, (name, worst)  # printed %.16g; inputs interpolated at the rows
+
+
+@needs_fmusim
+def test_fmusim_event_mode_used_never_ticks_b(builds, crosscheck, tmp_path):
+    for name, fmu in builds["B"].items():
+        csv, reference, step = crosscheck[name]
+        code, log, got = _fmusim(fmu, csv, step, tmp_path / f"{name}.csv", "--event-mode-used")
+        assert code == 0, (name, log)
+        # fmusim enters Event Mode after every step (each row of the CSV changes a clocked input) and
+        # records before and after it, but sets no clock: no tick, the outputs keep their start values
+        assert len(got) == 2 * len(reference) - 1
+        for n in reference.dtype.names[1:]:
+            assert np.all(got[n] == reference[n][0]) and np.ptp(reference[n]) > 0, (name, n)
+    csv, reference, step = crosscheck["MotorPlant"]
+    code, log, _ = _fmusim(builds["A"]["MotorPlant"], csv, step, tmp_path / "plant.csv", "--event-mode-used")
+    assert code != 0 and "eventModeUsed = true, but MotorPlant has no Event Mode" in log
+
+
+def _read_mat(path):
+    """``{name: (t, values)}`` of an OMSimulator result file (the Dymola layout), the last row at each
+    communication point (OMSimulator writes one before and one after the inputs are updated)."""
+    m = scipy.io.loadmat(str(path))
+    width = m["dataInfo"].shape[1]
+    names = ["".join(chars).rstrip("\x00 ") for chars in zip(*(row.ljust(width) for row in m["name"]))]
+    t = m["data_2"][0]
+    last = np.append(np.diff(t) > 1e-9, True)
+    return {n: (t[last], np.sign(col) * m["data_2"][abs(col) - 1][last])
+            for n, (matrix, col) in zip(names, m["dataInfo"][:2].T) if matrix == 2}
+
+
+def _omsimulator(system, tmp_path, name):
+    ssp = to_ssp(system, tmp_path / f"{name}.ssp")
+    step = min(i.step for i in system.instances)
+    code, log = _run([OMSIMULATOR, f"--stopTime={system.stop_time!r}", f"--stepSize={step!r}",
+                      f"--resultFile={name}.mat", f"--tempDir={tmp_path}", ssp.name], tmp_path)
+    assert code == 0, log
+    return _read_mat(tmp_path / f"{name}.mat")
+
+
+def _core_outputs(name, t, u):
+    """The outputs of ``name``'s core at its defaults, stepped over the points ``t`` with inputs ``u``."""
+    core_cls = load_slave_class(SCRIPTS_DIR / f"{name}.py").core
+    core = core_cls(**{p.name: p.default for p in core_cls.PARAMETERS}, t0=0.0)
+    rows = [core.output_values()]
+    for k in range(len(t) - 1):
+        core.step(t[k], t[k + 1] - t[k], u[k])
+        rows.append(core.output_values())
+    return np.array(rows)
+
+
+@needs_omsimulator
+def test_omsimulator_runs_a_alone_as_its_core(builds, crosscheck, tmp_path):
+    for name, fmu in builds["A"].items():
+        csv, reference, step = crosscheck[name]
+        system = System(start_time=0.0, stop_time=STOP_TIME).add("fmu", fmu, step)
+        inputs = read_csv(str(csv))
+        for var in inputs.dtype.names[1:]:
+            system.drive(f"fmu.{var}", Signal("table", {"file": str(csv), "column": var}))
+        got = _omsimulator(system, tmp_path, name)
+        t = got[f"{name}.root.fmu.{reference.dtype.names[1]}"][0]
+        assert len(t) == len(reference) and np.allclose(t, reference["time"], rtol=0, atol=1e-14)
+        handed = np.stack([got[f"{name}.root.fmu.{var}"][1] for var in inputs.dtype.names[1:]], axis=1)
+        drift = np.abs(t - reference["time"]).max()
+        for j, var in enumerate(inputs.dtype.names[1:]):  # the table's rows, interpolated at drifted points
+            u = inputs[var]
+            slope = np.abs(np.diff(u) / np.diff(inputs["time"])).max()
+            bound = slope * drift + 4 * np.finfo(float).eps * np.abs(u).max()
+            assert np.abs(handed[:, j] - u).max() <= bound, (name, var)
+        for n in reference.dtype.names[1:]:
+            ptp = np.ptp(reference[n])
+            assert np.abs(got[f"{name}.root.fmu.{n}"][1] - reference[n]).max() < 1e-12 * ptp, (name, n)
+        if name in CONTROLLERS:  # their ticks are counted, not timed: the core on the handed inputs, to the bit
+            want = _core_outputs(name, t, handed)
+            for j, n in enumerate(reference.dtype.names[1:]):
+                assert np.array_equal(got[f"{name}.root.fmu.{n}"][1], want[:, j]), (name, n)
+
+
+@needs_omsimulator
+@pytest.mark.parametrize("loop", ["impedance_loop", "power_assist"])
+def test_omsimulator_runs_the_papers_loops_with_a_as_our_master(loop, builds, tmp_path):
+    doc = tomllib.loads((ORCHESTRATION / f"{loop}.toml").read_text())
+    for spec in doc["instances"].values():
+        spec["fmu"] = str(builds["A"][Path(spec["fmu"]).stem])
+        spec.pop("parameters", None)  # r = 0.5: the built-in default
+        spec["step"] = 1e-4  # OMSimulator steps every FMU alike
+    doc["experiment"]["stop_time"] = 0.5
+    doc["inputs"]["plant.F_h"] = 1.0  # a push from t = 0: a constant, the same in both hosts
+    system = system_from_dict(doc)
+    got = _omsimulator(system, tmp_path, loop)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        want = run_system(system)
+    for name in want.names:
+        t, v = want[name]
+        tg, vg = got[f"{loop}.root.{name}"]
+        assert len(tg) == len(t) and np.allclose(tg, t, rtol=0, atol=1e-13)
+        assert np.ptp(v) > 0 and np.abs(vg - v).max() < 1e-10 * np.ptp(v), name
