@@ -16,14 +16,19 @@
   then the core's on those inputs, bit for bit), and the plant's exact discretisation sees those step
   sizes (so the loops agree to a few 1e-11 of each signal's range, not to the bit).
 
+* the FMU Compliance Checker (fmuCheck, FMI 1.0 and 2.0 only: its FMI Library 2.0.3 does not read an FMI 3.0
+  description) at ``FRACIMP_FMUCHECK``: the FMI 2.0 standalone and pythonfmu builds alone on the Cross-Check
+  input, no warning and no error, judged as OMSimulator's runs (its time is accumulated too).
+
 B does not run in OMSimulator acb56d9 (not tested): its fmi4c types a ``Clock`` as Real and fetches it with
 ``fmi3GetFloat64`` for the result file, which our FMUs refuse, and it frees each variable's ``clocks``
 attribute twice when the model is deleted (``double free``, SIGABRT).
 
 Each test is skipped, saying which variable to set, when its tool is not given. The standalone FMUs have
-no Python inside; the pythonfmu FMUs run only in fmusim's process, never in this one.
+no Python inside; the pythonfmu FMUs run only in fmusim's and fmuCheck's processes, never in this one.
 """
 
+import csv as csv_module
 import os
 import subprocess
 import tomllib
@@ -44,10 +49,13 @@ from fracimp_fmu.fmi.standalone import build_standalone
 
 FMUSIM = os.environ.get("FRACIMP_FMUSIM")
 OMSIMULATOR = os.environ.get("FRACIMP_OMSIMULATOR")
+FMUCHECK = os.environ.get("FRACIMP_FMUCHECK")
 needs_fmusim = pytest.mark.skipif(not FMUSIM, reason="needs fmusim: set FRACIMP_FMUSIM to its binary "
                                                      "(shared/THIRD-PARTY.md)")
 needs_omsimulator = pytest.mark.skipif(not OMSIMULATOR, reason="needs OMSimulator: set FRACIMP_OMSIMULATOR to "
                                                                "its binary (shared/THIRD-PARTY.md)")
+needs_fmucheck = pytest.mark.skipif(not FMUCHECK, reason="needs the FMU Compliance Checker: set FRACIMP_FMUCHECK "
+                                                         "to fmuCheck.linux64 (shared/THIRD-PARTY.md)")
 NAMES = ("FractionalImpedance", "DobPowerAssist", "MotorPlant")
 CONTROLLERS = NAMES[:2]
 ORCHESTRATION = Path(__file__).resolve().parents[1] / "orchestration"
@@ -158,31 +166,67 @@ def _core_outputs(name, t, u):
     return np.array(rows)
 
 
+def _as_its_core(name, crosscheck, t, handed, outputs):
+    """Judge a host's run of ``name`` alone on the Cross-Check input: ``t`` its communication points,
+    ``handed`` the inputs it set for each step (a row per step), ``outputs`` its recorded outputs by name.
+    The host hands the input rows interpolated at its points (drifting from ``k h``), within slope times
+    drift; the outputs are the reference's to 1e-12 of their range; a controller's (its ticks counted, not
+    timed) are the core's on the handed inputs, to the bit."""
+    csv, reference, _ = crosscheck[name]
+    inputs = read_csv(str(csv))
+    assert len(t) == len(reference) and np.allclose(t, reference["time"], rtol=0, atol=1e-14)
+    drift = np.abs(t - reference["time"]).max()
+    for j, var in enumerate(inputs.dtype.names[1:]):
+        u = inputs[var]
+        slope = np.abs(np.diff(u) / np.diff(inputs["time"])).max()
+        bound = slope * drift + 4 * np.finfo(float).eps * np.abs(u).max()
+        assert np.abs(handed[:, j] - u[:-1]).max() <= bound, (name, var)
+    for n in reference.dtype.names[1:]:
+        assert np.abs(outputs[n] - reference[n]).max() < 1e-12 * np.ptp(reference[n]), (name, n)
+    if name in CONTROLLERS:
+        want = _core_outputs(name, t, handed)
+        for j, n in enumerate(reference.dtype.names[1:]):
+            assert np.array_equal(outputs[n], want[:, j]), (name, n)
+
+
+def _ports(name):
+    """The names of the inputs and of the outputs of ``name``."""
+    core = load_slave_class(SCRIPTS_DIR / f"{name}.py").core
+    return [p.name for p in core.INPUTS], [p.name for p in core.OUTPUTS]
+
+
 @needs_omsimulator
 def test_omsimulator_runs_a_alone_as_its_core(builds, crosscheck, tmp_path):
     for name, fmu in builds["A"].items():
         csv, reference, step = crosscheck[name]
+        ins, outs = _ports(name)
         system = System(start_time=0.0, stop_time=STOP_TIME).add("fmu", fmu, step)
-        inputs = read_csv(str(csv))
-        for var in inputs.dtype.names[1:]:
+        for var in ins:
             system.drive(f"fmu.{var}", Signal("table", {"file": str(csv), "column": var}))
-        got = _omsimulator(system, tmp_path, name)
-        t = got[f"{name}.root.fmu.{reference.dtype.names[1]}"][0]
-        assert len(t) == len(reference) and np.allclose(t, reference["time"], rtol=0, atol=1e-14)
-        handed = np.stack([got[f"{name}.root.fmu.{var}"][1] for var in inputs.dtype.names[1:]], axis=1)
-        drift = np.abs(t - reference["time"]).max()
-        for j, var in enumerate(inputs.dtype.names[1:]):  # the table's rows, interpolated at drifted points
-            u = inputs[var]
-            slope = np.abs(np.diff(u) / np.diff(inputs["time"])).max()
-            bound = slope * drift + 4 * np.finfo(float).eps * np.abs(u).max()
-            assert np.abs(handed[:, j] - u).max() <= bound, (name, var)
-        for n in reference.dtype.names[1:]:
-            ptp = np.ptp(reference[n])
-            assert np.abs(got[f"{name}.root.fmu.{n}"][1] - reference[n]).max() < 1e-12 * ptp, (name, n)
-        if name in CONTROLLERS:  # their ticks are counted, not timed: the core on the handed inputs, to the bit
-            want = _core_outputs(name, t, handed)
-            for j, n in enumerate(reference.dtype.names[1:]):
-                assert np.array_equal(got[f"{name}.root.fmu.{n}"][1], want[:, j]), (name, n)
+        got = {k.removeprefix(f"{name}.root.fmu."): v for k, v in _omsimulator(system, tmp_path, name).items()}
+        handed = np.stack([got[var][1][:-1] for var in ins], axis=1)  # the last row at a point: after the inputs
+        _as_its_core(name, crosscheck, got[outs[0]][0], handed, {n: got[n][1] for n in outs})
+
+
+@needs_fmucheck
+@pytest.mark.parametrize("kind", ["2", "pythonfmu"])
+def test_fmucheck_passes_each_fmi2_fmu_and_runs_it_as_its_core(kind, builds, crosscheck, fmus, tmp_path):
+    paths = {n: fmus[n] for n in NAMES} if kind == "pythonfmu" else builds[kind]
+    for name, fmu in paths.items():
+        csv, _, step = crosscheck[name]
+        ins, outs = _ports(name)
+        out, report = tmp_path / f"{name}.csv", tmp_path / f"{name}.log"
+        code, log = _run([FMUCHECK, "-h", repr(step), "-s", repr(STOP_TIME), "-n", "0", "-f", "-i", str(csv),
+                          "-o", str(out), "-e", str(report), str(fmu)], tmp_path)
+        assert code == 0, (name, log)
+        assert ("FMU reported:\n\t0 warning(s) and error(s)\nChecker reported:\n\t0 Warning(s)\n\t0 Error(s)"
+                in report.read_text()), (name, report.read_text()[-2000:])
+        with open(out, newline="") as f:
+            rows = list(csv_module.reader(f))  # every variable (-f), a String among them
+        columns = {n: np.array([row[j] for row in rows[1:]], dtype=float) for j, n in enumerate(rows[0])
+                   if n in ("time", *ins, *outs)}
+        handed = np.stack([columns[var][1:] for var in ins], axis=1)  # a row is written after its step
+        _as_its_core(name, crosscheck, columns["time"], handed, {n: columns[n] for n in outs})
 
 
 @needs_omsimulator
