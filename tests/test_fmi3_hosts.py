@@ -22,7 +22,8 @@
 
 B does not run in OMSimulator acb56d9 (not tested): its fmi4c types a ``Clock`` as Real and fetches it with
 ``fmi3GetFloat64`` for the result file, which our FMUs refuse, and it frees each variable's ``clocks``
-attribute twice when the model is deleted (``double free``, SIGABRT).
+attribute twice when the model is deleted (``double free``, SIGABRT; with the clocks kept out of the results,
+B runs to the end as A, then OMSimulator aborts).
 
 Each test is skipped, saying which variable to set, when its tool is not given. The standalone FMUs have
 no Python inside; the pythonfmu FMUs run only in fmusim's and fmuCheck's processes, never in this one.
