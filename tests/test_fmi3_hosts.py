@@ -87,6 +87,14 @@ def crosscheck(tmp_path_factory):
     return runs
 
 
+def _paths(kind, builds, request):
+    """model -> FMU of the build ``kind``; the pythonfmu FMUs (conftest ``fmus``) are built only when asked."""
+    if kind == "pythonfmu":
+        fmus = request.getfixturevalue("fmus")
+        return {n: fmus[n] for n in NAMES}
+    return builds[kind]
+
+
 def _run(cmd, cwd):
     done = subprocess.run(cmd, cwd=cwd, env=EMPTY_ENV, capture_output=True, text=True, timeout=120)
     return done.returncode, done.stdout + done.stderr
@@ -107,8 +115,8 @@ def _relative(got, want):
 
 @needs_fmusim
 @pytest.mark.parametrize("kind", ["A", "B", "2", "pythonfmu"])
-def test_fmusim_runs_each_fmu_as_its_core(kind, builds, crosscheck, fmus, tmp_path):
-    paths = {n: fmus[n] for n in NAMES} if kind == "pythonfmu" else builds[kind]
+def test_fmusim_runs_each_fmu_as_its_core(kind, builds, crosscheck, request, tmp_path):
+    paths = _paths(kind, builds, request)
     for name, fmu in paths.items():
         csv, reference, step = crosscheck[name]
         code, log, got = _fmusim(fmu, csv, step, tmp_path / f"{name}.csv")
@@ -211,8 +219,8 @@ def test_omsimulator_runs_a_alone_as_its_core(builds, crosscheck, tmp_path):
 
 @needs_fmucheck
 @pytest.mark.parametrize("kind", ["2", "pythonfmu"])
-def test_fmucheck_passes_each_fmi2_fmu_and_runs_it_as_its_core(kind, builds, crosscheck, fmus, tmp_path):
-    paths = {n: fmus[n] for n in NAMES} if kind == "pythonfmu" else builds[kind]
+def test_fmucheck_passes_each_fmi2_fmu_and_runs_it_as_its_core(kind, builds, crosscheck, request, tmp_path):
+    paths = _paths(kind, builds, request)
     for name, fmu in paths.items():
         csv, _, step = crosscheck[name]
         ins, outs = _ports(name)
