@@ -3,7 +3,8 @@
 Parameter overrides and *constant* input signals become initial values / parameter bindings. In SSP, a
 *table* signal with linear interpolation becomes a table component (``application/table``, its CSV under
 ``resources/``, held at its first and last value outside its rows, as our master does), the component
-OMSimulator interpolates linearly. Other time-varying signals have no place in either format: exporting a
+OMSimulator interpolates linearly (at a time a table repeats, a jump, OMSimulator takes the earlier row's
+value, our master the later one; ComponentTable.cpp ``getReal``). Other time-varying signals have no place in either format: exporting a
 system that has one raises ``ValueError`` naming it.
 
 FMI 3.0 FMUs export too: their variables' types become SSP 1.0 connector types (``Float32``/``Float64``
