@@ -336,14 +336,14 @@ def main(argv=None):
         arguments(sub.add_parser(name, help=help, description=help))
     args = parser.parse_args(argv)
     run = _COMMANDS[args.command][0]
-    from .cosim import CosimError
+    from .errors import RunError
 
     try:
         return run(args) or 0
     except ValueError as e:  # bad input: validation errors name the parameter and its range
         print(f"fracimp {args.command}: error: {e}", file=sys.stderr)
         return 2
-    except CosimError as e:  # an FMU failed: its own message, the instance and the time
+    except RunError as e:  # an FMU failed (its own message, the instance and the time), or a value did not fit
         print(f"fracimp {args.command}: {e}", file=sys.stderr)
         return 1
     except KeyboardInterrupt:  # Ctrl-C outside a run's stepping (a run stops itself, see run_system)

@@ -100,3 +100,35 @@ def test_inputs_set_through_parameters_are_not_undriven(ctypes_fmu):
         run_system(system)
     assert [str(w.message) for w in caught] == [
         "input(s) neither connected, driven nor set, held at their start values for the whole run: b.label = abc"]
+
+
+
+def test_an_integer_parameter_that_does_not_fit_the_receiving_type_stops_the_run_naming_it(ctypes_fmu):
+    """ctypes wraps an int silently (2**31 became -2**31 in a 32-bit fmi2Integer): the master refuses it."""
+    from fracimp_fmu.cosim.fmi3 import TransferError
+    from fracimp_fmu.errors import RunError
+
+    system = System(stop_time=5 * H).add("a", ctypes_fmu, H, mode=2**31).drive("a.u", 1.0)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", UndrivenInputWarning)
+        with pytest.raises(TransferError) as e:
+            run_system(system)
+    assert isinstance(e.value, RunError)
+    assert str(e.value) == ("instance 'a': input 'mode' (signed 32-bit integer, -2147483648..2147483647) cannot "
+                            "take 2147483648 at t = 0.0 s")
+
+
+@pytest.mark.parametrize("typ", ["Int8", "UInt8", "Int16", "UInt16", "Int32", "UInt32", "Int64", "UInt64"])
+def test_values_passed_to_integer_variables_are_whole_and_inside_the_type_range(typ):
+    """The conversion every integer set goes through (an FMI 3.0 Int64 output into an FMI 2.0 Integer
+    input, a Float64 buffer value into an Int8): the range is numpy's of the same type."""
+    from fracimp_fmu.cosim.fmi3 import TYPES, TransferError, integer_of
+
+    info = np.iinfo(typ.lower())
+    ctype = TYPES[typ]
+    for ok in (info.min, info.max, 0):
+        assert integer_of(ok, ctype, "c", "k", 0.0) == ok
+    assert integer_of(float(info.max // 2), ctype, "c", "k", 0.0) == float(info.max // 2)
+    for bad in (info.min - 1, info.max + 1, 0.5, math.nan, math.inf):
+        with pytest.raises(TransferError, match=f"input 'k' .*{info.min}..{info.max}"):
+            integer_of(bad, ctype, "c", "k", 0.0)

@@ -29,7 +29,9 @@ from xml.etree import ElementTree
 
 from fmpy.fmi3 import FMU3Slave
 
-__all__ = ["EventError", "Instance3", "MAX_EVENT_ITERATIONS", "TYPES", "clock_problems", "is_fmi3", "kind",
+from ..errors import RunError
+
+__all__ = ["EventError", "Instance3", "TransferError", "integer_of", "MAX_EVENT_ITERATIONS", "TYPES", "clock_problems", "is_fmi3", "kind",
            "read_clocks"]
 
 MAX_EVENT_ITERATIONS = 100
@@ -52,9 +54,33 @@ _KINDS.update({t: "integer" for t in TYPES if t.startswith(("Int", "UInt"))})
 _PERIODIC = ("constant", "fixed", "tunable")
 
 
-class EventError(RuntimeError):
+class EventError(RunError):
     """An FMI 3.0 instance broke the event protocol (never settled, ended itself, returned early) or
     reported a clock interval the master cannot schedule."""
+
+
+class TransferError(RunError):
+    """A value the master passes on (from a connection or an input signal) does not fit the type of the
+    variable that receives it."""
+
+
+def _integer_range(ctype):
+    bits = 8 * ctypes.sizeof(ctype)
+    return (-(1 << (bits - 1)), (1 << (bits - 1)) - 1) if ctype(-1).value < 0 else (0, (1 << bits) - 1)
+
+
+def integer_of(value, ctype, instance, name, t):
+    """``value`` (a double of the master's buffers) as the int an integer variable of C type ``ctype``
+    receives. A value that is not a whole number inside the type's range raises :class:`TransferError`
+    naming the instance, the variable, the value and the range (ctypes would wrap or truncate it silently:
+    an FMI 3.0 Int64 of 2**31 into an FMI 2.0 Integer became -2**31)."""
+    lo, hi = _integer_range(ctype)
+    whole = isinstance(value, int) or (math.isfinite(value) and value == int(value))
+    if not (whole and lo <= value <= hi):
+        bits = 8 * ctypes.sizeof(ctype)
+        raise TransferError(f"instance {instance!r}: input {name!r} ({'' if lo else 'un'}signed {bits}-bit integer, "
+                            f"{lo}..{hi}) cannot take {value!r} at t = {t!r} s")
+    return int(value)
 
 
 def kind(type_name):
@@ -199,6 +225,7 @@ class _Group:
     typed value arrays; clocked variables apart, with their clocks."""
 
     def __init__(self, instance, names):
+        self.names = list(names)
         self.typed = {}
         self.clocked = []  # (position, value reference)
         for pos, name in enumerate(names):
@@ -285,7 +312,8 @@ class Instance3:
     def set_values(self, group, buf, check, t):
         for typ, (pos, vrs, values) in group.typed.items():
             for j, p in enumerate(pos):
-                values[j] = buf[p] if typ.startswith("Float") else bool(buf[p]) if typ == "Boolean" else int(buf[p])
+                values[j] = (buf[p] if typ.startswith("Float") else bool(buf[p]) if typ == "Boolean" else
+                             integer_of(buf[p], TYPES[typ], self.name, group.names[p], t))
             check(self, self._fn["Set", typ](self.c, vrs, len(vrs), values, len(vrs)), f"fmi3Set{typ}", t)
         for p, vr in group.clocked:
             self._clocked_in[vr] = buf[p]
@@ -360,8 +388,13 @@ class Instance3:
         for typ, items in by_type.items():
             t3 = "Int64" if typ == "Enumeration" else typ
             vrs = (c_uint * len(items))(*[vr for vr, _ in items])
-            conv = float if t3.startswith("Float") else bool if t3 == "Boolean" else int
-            values = (TYPES[t3] * len(items))(*[conv(v) for _, v in items])
+            if t3.startswith("Float"):
+                converted = [float(v) for _, v in items]
+            elif t3 == "Boolean":
+                converted = [bool(v) for _, v in items]
+            else:
+                converted = [integer_of(v, TYPES[t3], self.name, self._by_vr[vr].name, t) for vr, v in items]
+            values = (TYPES[t3] * len(items))(*converted)
             self._check(self, self._fn["Set", t3](c, vrs, len(items), values, len(items)), f"fmi3Set{t3}", t)
 
     def _get_values(self, c, vrs_in, t):

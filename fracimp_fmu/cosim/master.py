@@ -33,6 +33,7 @@ from fmpy.fmi2 import (FMU2Slave, fmi2CallbackAllocateMemoryTYPE, fmi2CallbackFr
                        fmi2CallbackFunctions, fmi2CallbackLoggerTYPE)
 
 from ..archive import extract_fmu
+from ..errors import RunError
 from ..progress import Progress
 from . import fmi3, native
 from .result import Result
@@ -44,7 +45,7 @@ __all__ = ["CosimError", "RecordingTooLarge", "UndrivenInputWarning", "run_syste
 STATUS = ["OK", "Warning", "Discard", "Error", "Fatal", "Pending"]
 
 
-class CosimError(RuntimeError):
+class CosimError(RunError):
     """An FMU failed: names the instance, the FMI call, the time and the FMU's own log messages."""
 
     def __init__(self, instance, call, time, status, messages):
@@ -109,7 +110,9 @@ class _Slave:
             return
         for typ, (pos, vrs, values) in group.typed.items():
             for j, p in enumerate(pos):
-                values[j] = buf[p] if typ == "Real" else int(buf[p])
+                values[j] = (buf[p] if typ == "Real" else
+                             fmi3.integer_of(buf[p], c_int, self.name, group.names[p], t) if typ == "Integer" else
+                             int(buf[p]))
             check(self, self._fn["Set", typ](self.c, vrs, len(vrs), values), f"fmi2Set{typ}", t)
 
     def get_values(self, group, buf, check, t):
@@ -151,7 +154,7 @@ class _Group2:
     """
 
     def __init__(self, slave, names):
-        self.n = len(names)
+        self.n, self.names = len(names), list(names)
         self.vrs = (c_uint * self.n)(*[slave.vars[n].valueReference for n in names])
         typed = {}
         for pos, name in enumerate(names):
@@ -490,7 +493,8 @@ def _set_parameters(slave, parameters, check, t0):
         if v.type == "Real":
             status = slave.fmu.fmi2SetReal(slave.c, vr, 1, (c_double * 1)(value))
         elif v.type in ("Integer", "Enumeration"):
-            status = slave.fmu.fmi2SetInteger(slave.c, vr, 1, (c_int * 1)(value))
+            status = slave.fmu.fmi2SetInteger(slave.c, vr, 1,
+                                              (c_int * 1)(fmi3.integer_of(value, c_int, slave.name, name, t0)))
         elif v.type == "Boolean":
             status = slave.fmu.fmi2SetBoolean(slave.c, vr, 1, (c_int * 1)(int(value)))
         else:
