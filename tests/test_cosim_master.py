@@ -228,3 +228,15 @@ def test_native_kernel_and_python_loop_agree_bitwise(cfmu, algorithm):
         with pytest.raises(CosimError) as err:
             run_system(system, use_native=use_native)
         assert (err.value.instance, err.value.call, err.value.time) == ("b", "fmi2DoStep", 0.1)
+
+
+def test_fmi2_log_messages_are_printf_formats_unescaped_only_where_no_argument_is_needed():
+    """FMI 2.0 §2.1.5: the logger's message is a printf format. ``%%`` needs no argument; any other
+    conversion needs C varargs the master cannot reach, so that message is shown as it came."""
+    from fracimp_fmu.cosim.master import _unescape_percent
+
+    assert _unescape_percent("f_low = 5 Hz: 12.5 %% of the band") == "f_low = 5 Hz: 12.5 % of the band"
+    assert _unescape_percent("100%%%%") == "100%%"
+    assert _unescape_percent("no percent") == "no percent"
+    for raw in ("unknown value reference %u", "%d%% done", "width %5.2f"):
+        assert _unescape_percent(raw) == raw

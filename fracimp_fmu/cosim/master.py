@@ -17,6 +17,7 @@ import atexit
 import ctypes
 import math
 import os
+import re
 import shutil
 import signal
 import sys
@@ -57,8 +58,18 @@ class CosimError(RunError):
         super().__init__(text)
 
 
+def _unescape_percent(text):
+    """An FMI 2.0 log message is a printf format: ``%%`` is a ``%`` (our FMUs and other compliant ones
+    double every ``%`` of plain text). A message with any other conversion stays as it is: its arguments
+    are C varargs, out of reach of a ctypes callback, and formatting it with them would trust the FMU
+    with the host's memory (a ``%s`` of a raw text reads a pointer that is not there)."""
+    if "%" not in text or re.search(r"%[^%]", text.replace("%%", "")):
+        return text
+    return text.replace("%%", "%")
+
+
 class _Log:
-    """Collects FMU log messages per instance; never formats them (a '%' in a message is just text)."""
+    """Collects FMU log messages per instance (FMI 2.0: ``%%`` unescaped, see :func:`_unescape_percent`)."""
 
     def __init__(self, sink):
         self.sink = sink
@@ -67,7 +78,7 @@ class _Log:
 
     def _log(self, env, instance, status, category, message):
         name = (instance or b"?").decode("utf-8", "replace")
-        text = (message or b"").decode("utf-8", "replace")
+        text = _unescape_percent((message or b"").decode("utf-8", "replace"))
         self.messages.setdefault(name, []).append(text)
         if self.sink is not None:
             label = STATUS[status] if 0 <= status < len(STATUS) else str(status)
