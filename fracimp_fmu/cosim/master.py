@@ -17,6 +17,7 @@ import atexit
 import ctypes
 import math
 import os
+import re
 import shutil
 import signal
 import sys
@@ -33,6 +34,7 @@ from fmpy.fmi2 import (FMU2Slave, fmi2CallbackAllocateMemoryTYPE, fmi2CallbackFr
                        fmi2CallbackFunctions, fmi2CallbackLoggerTYPE)
 
 from ..archive import extract_fmu
+from ..errors import RunError
 from ..progress import Progress
 from . import fmi3, native
 from .result import Result
@@ -44,7 +46,7 @@ __all__ = ["CosimError", "RecordingTooLarge", "UndrivenInputWarning", "run_syste
 STATUS = ["OK", "Warning", "Discard", "Error", "Fatal", "Pending"]
 
 
-class CosimError(RuntimeError):
+class CosimError(RunError):
     """An FMU failed: names the instance, the FMI call, the time and the FMU's own log messages."""
 
     def __init__(self, instance, call, time, status, messages):
@@ -56,8 +58,18 @@ class CosimError(RuntimeError):
         super().__init__(text)
 
 
+def _unescape_percent(text):
+    """An FMI 2.0 log message is a printf format: ``%%`` is a ``%`` (our FMUs and other compliant ones
+    double every ``%`` of plain text). A message with any other conversion stays as it is: its arguments
+    are C varargs, out of reach of a ctypes callback, and formatting it with them would trust the FMU
+    with the host's memory (a ``%s`` of a raw text reads a pointer that is not there)."""
+    if "%" not in text or re.search(r"%[^%]", text.replace("%%", "")):
+        return text
+    return text.replace("%%", "%")
+
+
 class _Log:
-    """Collects FMU log messages per instance; never formats them (a '%' in a message is just text)."""
+    """Collects FMU log messages per instance (FMI 2.0: ``%%`` unescaped, see :func:`_unescape_percent`)."""
 
     def __init__(self, sink):
         self.sink = sink
@@ -66,7 +78,7 @@ class _Log:
 
     def _log(self, env, instance, status, category, message):
         name = (instance or b"?").decode("utf-8", "replace")
-        text = (message or b"").decode("utf-8", "replace")
+        text = _unescape_percent((message or b"").decode("utf-8", "replace"))
         self.messages.setdefault(name, []).append(text)
         if self.sink is not None:
             label = STATUS[status] if 0 <= status < len(STATUS) else str(status)
@@ -109,7 +121,9 @@ class _Slave:
             return
         for typ, (pos, vrs, values) in group.typed.items():
             for j, p in enumerate(pos):
-                values[j] = buf[p] if typ == "Real" else int(buf[p])
+                values[j] = (buf[p] if typ == "Real" else
+                             fmi3.integer_of(buf[p], c_int, self.name, group.names[p], t) if typ == "Integer" else
+                             int(buf[p]))
             check(self, self._fn["Set", typ](self.c, vrs, len(vrs), values), f"fmi2Set{typ}", t)
 
     def get_values(self, group, buf, check, t):
@@ -151,7 +165,7 @@ class _Group2:
     """
 
     def __init__(self, slave, names):
-        self.n = len(names)
+        self.n, self.names = len(names), list(names)
         self.vrs = (c_uint * self.n)(*[slave.vars[n].valueReference for n in names])
         typed = {}
         for pos, name in enumerate(names):
@@ -490,7 +504,8 @@ def _set_parameters(slave, parameters, check, t0):
         if v.type == "Real":
             status = slave.fmu.fmi2SetReal(slave.c, vr, 1, (c_double * 1)(value))
         elif v.type in ("Integer", "Enumeration"):
-            status = slave.fmu.fmi2SetInteger(slave.c, vr, 1, (c_int * 1)(value))
+            status = slave.fmu.fmi2SetInteger(slave.c, vr, 1,
+                                              (c_int * 1)(fmi3.integer_of(value, c_int, slave.name, name, t0)))
         elif v.type == "Boolean":
             status = slave.fmu.fmi2SetBoolean(slave.c, vr, 1, (c_int * 1)(int(value)))
         else:
