@@ -1,7 +1,8 @@
 """FMI Cross-Check artefacts for our FMUs: reference results computed by the library cores, not the FMUs.
 
 For each FMU the build writes, in the layout of the FMI Cross-Check repository
-(``<out>/cross-check/fmus/2.0/cs/<platform>/fracimp-fmu/<version>/<Model>/``):
+(``<out>/cross-check/fmus/2.0/cs/<platform>/fracimp-fmu/<version>/<Model>/``; for the FMI 3.0 builds
+``fmus/3.0/cs/<platform tuple>/...``, the same files):
 
 * ``<Model>.fmu`` (a copy), ``<Model>_in.csv`` (the input signals: smooth sums of sines, sampled on the
   communication grid, so that any importer's linear interpolation hands the FMU exactly these values at
@@ -77,19 +78,26 @@ def _write_csv(path, table):
             f.write(",".join(repr(float(v)) for v in row) + "\n")
 
 
-def write_crosscheck(fmus, out_dir, scripts_dir=None, platform="linux64", starts=None):
+def write_crosscheck(fmus, out_dir, scripts_dir=None, platform=None, starts=None, fmi_version=2):
     """Write the cross-check folders of the built ``fmus`` (paths of ``<Model>.fmu``) under
     ``out_dir/cross-check``; returns the model folders.
 
     ``scripts_dir`` holds the entry scripts ``<Model>.py`` (default: the package's ``fmus/``); ``starts``
-    (``{model: {parameter: value}}``) are the start values baked into the FMUs (``fracimp build --set``).
+    (``{model: {parameter: value}}``) are the start values baked into the FMUs (``fracimp build --set``);
+    ``fmi_version`` (2 or 3) the FMUs' FMI version, which picks the layout's version folder and the
+    ``platform`` folder (default: the binaries' folder, ``standalone.PLATFORM``).
     """
+    from .standalone import PLATFORM
+
+    if fmi_version not in PLATFORM:
+        raise ValueError(f"fmi_version = {fmi_version!r}: choose 2 or 3")
     from .baked import with_starts
 
     from .build import SCRIPTS_DIR
 
     scripts_dir = Path(scripts_dir or SCRIPTS_DIR)
-    base = Path(out_dir) / "cross-check" / "fmus" / "2.0" / "cs" / platform / "fracimp-fmu" / __version__
+    base = (Path(out_dir) / "cross-check" / "fmus" / f"{fmi_version}.0" / "cs" / (platform or PLATFORM[fmi_version])
+            / "fracimp-fmu" / __version__)
     folders = []
     for fmu in map(Path, fmus):
         model = fmu.stem
@@ -109,6 +117,8 @@ def write_crosscheck(fmus, out_dir, scripts_dir=None, platform="linux64", starts
             f"{model} {__version__} (fracimp-fmu). Reference results computed by the library core "
             f"(fracimp_fmu.control) with the FMU's start values, stepped at StepSize = {step!r} s with the "
             f"inputs of {model}_in.csv at each communication point. Outputs after a step are those of the "
-            f"FMU's last internal tick (no direct feedthrough).\n")
+            f"FMU's last internal tick (no direct feedthrough)"
+            + (" in Co-Simulation without Event Mode (eventModeUsed = false: an FMU with clocks ticks them "
+               "itself)" if fmi_version == 3 else "") + ".\n")
         folders.append(folder)
     return folders

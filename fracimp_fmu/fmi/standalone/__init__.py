@@ -453,7 +453,7 @@ def build_standalone(out_dir, names=FMU_NAMES, overrides=None, progress=None, fm
     """Build the named standalone FMUs into ``out_dir``; ``overrides``: model -> {parameter: value}
     (``--set``); ``fmi_version``, ``clocks``: as :func:`build_model`. Returns their paths. FMI 2.0 builds
     get the FMI Cross-Check files as ``fracimp build`` writes them (``out_dir/cross-check``), computed at
-    their start values (the Cross-Check's FMI 3.0 layout is not written)."""
+    their start values; FMI 3.0 builds in the Cross-Check's FMI 3.0 layout (``fmus/3.0/cs/x86_64-linux``)."""
     from ..crosscheck import write_crosscheck
 
     overrides = overrides or {}
@@ -465,10 +465,8 @@ def build_standalone(out_dir, names=FMU_NAMES, overrides=None, progress=None, fm
             clocked = clocks and is_multirate(load_slave_class(SCRIPTS_DIR / f"{name}.py").core)
             kind = "standalone" if fmi_version == 2 else "standalone, FMI 3.0" + (", clocks" if clocked else "")
             progress(f"built {paths[-1]} ({kind}) in {time.perf_counter() - t:.1f} s")
-    if fmi_version != 2:
-        return paths
     # FMI Cross-Check artefacts: reference results of the cores at the FMUs' start values
-    for folder in write_crosscheck(paths, out_dir, starts=overrides):
+    for folder in write_crosscheck(paths, out_dir, starts=overrides, fmi_version=fmi_version):
         if progress:
             progress(f"wrote cross-check files {folder}")
     return paths
