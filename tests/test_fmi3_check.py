@@ -1,5 +1,6 @@
-"""``fracimp check`` on FMI 3.0 Co-Simulation FMUs (tests/cfmu3): static rules, clocks, the call sequence, the
-dynamic groups (with and without Event Mode) and the broken variants that each fail their rule."""
+"""``fracimp check`` on FMI 3.0 Co-Simulation FMUs (tests/cfmu3): static rules, clocks, the call sequence (and its
+hung-call watchdog), the dynamic groups (exports, feedthrough, tick contract; with and without Event Mode) and
+the broken variants that each fail their rule."""
 
 import pytest
 from cfmu3.build import build_fmu3, model_description
@@ -69,26 +70,42 @@ def test_events_that_never_settle_fail_the_event_mode_sequence(out):
     assert all("discreteStatesNeedUpdate still true after 100 calls" in m for m in failed.values())
 
 
-GROUPS = ("dynamic.reset", "dynamic.two-instances", "dynamic.state", "dynamic.variable-step", "dynamic.out-of-order",
-          "dynamic.bad-input")
+GROUPS = ("dynamic.exports", "dynamic.feedthrough", "dynamic.reset", "dynamic.two-instances", "dynamic.state",
+          "dynamic.variable-step", "dynamic.out-of-order", "dynamic.bad-input")
 
 
 @pytest.mark.parametrize("name", ["CSample3", "CSample3Plain"])
 def test_the_dynamic_groups_run_on_fmi3_with_fmi3_sections(out, name):
     report = checked(out, name, reference=out, strict=True)
-    for rule in GROUPS + (("dynamic.event-mode",) if name == "CSample3" else ()):
+    for rule in GROUPS + (("dynamic.event-mode", "dynamic.tick-contract") if name == "CSample3" else ()):
         found = report.find(rule, outcome="pass")
         assert found, rule
-        assert all(f.section.startswith("FMI 3.0 §") for f in found), rule
+        assert all(f.section.startswith("FMI 3.0 §") or f.section == SECTIONS3[rule] for f in found), rule
     assert {f.subject for f in report.find("dynamic.state")} == {"canGetAndSetFMUState", "canSerializeFMUState"}
     assert report.find("dynamic.out-of-order", "fmi3DoStep")
     assert {f.subject for f in report.find("dynamic.bad-input")} == {"u", "w", "a"}
+    assert report.find("dynamic.exports", "binary", "pass")[0].message.startswith(
+        "all 62 FMI 3.0 co-simulation functions exported; version 3.0")
+    # n is declared independent of every input: setting u and w moves it not; y depends on both
+    assert [f.subject for f in report.find("dynamic.feedthrough", outcome="pass")] == ["n"]
     if name == "CSample3":
         events = {f.subject for f in report.find("dynamic.event-mode")}
-        assert events == {f"{s} (eventModeUsed = true)" for s in ("fmi3Reset", "canBeInstantiatedOnlyOncePerProcess",
-                                                                  "canGetAndSetFMUState", "canSerializeFMUState")}
+        assert events == {f"{s} (eventModeUsed = true)" for s in (
+            "fmi3Reset", "canBeInstantiatedOnlyOncePerProcess", "canGetAndSetFMUState", "canSerializeFMUState",
+            "canHandleVariableCommunicationStepSize", "fmi3DoStep", "fmi3ExitInitializationMode",
+            "fmi3EnterInitializationMode", "fmi3SetFloat64", "fmi3SetInt32", "fmi3DeserializeFMUState", "u", "w")}
+        assert all(f.outcome == "pass" for f in report.find("dynamic.event-mode"))
+        # the clocked input set in Step Mode is refused by the FMU
+        clocked = [f for f in report.find("dynamic.event-mode", "u (eventModeUsed = true)")
+                   if f.message.startswith("clocked input u set in Step Mode")]
+        assert len(clocked) == 1 and "settable only in Event Mode while inClock is active" in clocked[0].message
+        assert clocked[0].section == "FMI 3.0 §2.2.8"
+        ticks = report.find("dynamic.tick-contract", "step-size invariance", "pass")[0]
+        assert ticks.message == ("outputs at the common points are identical for steps 0.0005, 0.001, 0.005, 0.0007 s "
+                                 "(clock ticks (periodic input clocks of 0.0005, 0.001 s))")
     else:
         assert not report.find("dynamic.event-mode")
+        assert report.find("dynamic.tick-contract", outcome="skip")
 
 
 # Each broken variant of csample.c fails exactly the rule of its defect, with the message that says what.
@@ -104,6 +121,13 @@ BROKEN = {
     "CSample3Lax": ("dynamic.bad-input", "w", "input w = nan: silently accepted"),
     "CSample3EventReset": ("dynamic.event-mode", "fmi3Reset (eventModeUsed = true)",
                            "after fmi3Reset the same run gives other outputs"),
+    "CSample3Feedthrough": ("dynamic.feedthrough", "y", "y changed from "),
+    "CSample3Ticks": ("dynamic.tick-contract", "n", "n at a common point is 70 when stepped at h = 0.001 s but 140 at "
+                                                    "h = 0.0005 s"),
+    "CSample3ClockedSet": ("dynamic.event-mode", "u (eventModeUsed = true)",
+                           "clocked input u set in Step Mode (eventModeUsed = true): silently accepted"),
+    "CSample3EventLax": ("dynamic.event-mode", "w (eventModeUsed = true)",
+                         "input w = nan (eventModeUsed = true): silently accepted"),
 }
 
 
@@ -115,7 +139,28 @@ def test_a_broken_fmi3_fmu_fails_the_rule_of_its_defect(out, name):
     assert {r for r, _ in failed} == {rule}, [str(f) for f in report.failed]
     found = report.find(rule, subject, "fail")
     assert found and found[0].message.startswith(message), [f.message for f in found]
-    assert found[0].section == SECTIONS3[rule]
+    assert found[0].section == (SECTIONS3[rule] if name != "CSample3ClockedSet" else "FMI 3.0 §2.2.8")
+
+
+def test_a_binary_that_lacks_a_function_fails_exports_and_the_rest_is_not_run(out):
+    report = checked(out, "CSample3NoExport", strict=True)
+    failed = {(f.rule, f.subject): f for f in report.failed}
+    assert failed.keys() == {("dynamic.exports", "binary"), ("dynamic.call-sequence", "binary")}
+    assert failed["dynamic.exports", "binary"].message == (
+        "the binary does not export fmi3GetOutputDerivatives (FMI 3.0 requires all 62 co-simulation functions)")
+    assert failed["dynamic.exports", "binary"].section == SECTIONS3["dynamic.exports"]
+    assert "fmpy cannot load the binary" in failed["dynamic.call-sequence", "binary"].message
+    skipped = report.find("dynamic.reset", "fmi3InstantiateCoSimulation", "skip")
+    assert skipped and skipped[0].section == SECTIONS3["dynamic.reset"]
+
+
+def test_a_call_that_hangs_in_the_call_sequence_costs_the_call_timeout_and_names_the_call(out):
+    report = checked(out, "CSample3Stuck", call_timeout=1.0)
+    hung = report.find("dynamic.call-sequence", "fmi3DoStep", "fail")
+    assert [f.message for f in hung] == ["eventModeUsed = false: fmi3DoStep(0.001, 0.0005, True) did not return "
+                                         "within 1 s (the FMU hangs); the probe process was ended and the check "
+                                         "went on"]
+    assert {f.rule for f in report.failed} == {"dynamic.call-sequence"}
 
 
 def test_a_crashing_fmi3_call_fails_its_cases_and_the_check_goes_on(out):

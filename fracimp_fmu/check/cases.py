@@ -17,7 +17,7 @@ import xml.etree.ElementTree as ET
 from .static import allowed_range
 
 __all__ = ["BEYOND", "FmuFacts", "bad_input_cases", "input_cases", "call_order_cases", "groups", "is_ours",
-           "out_of_order_cases"]
+           "out_of_order_cases", "tick_contract_case", "tick_grid"]
 
 
 BEYOND = {
@@ -252,14 +252,27 @@ def groups(root, reference=None):
     if bad:
         out["bad-input"] = bad
     if is_ours(root):
-        names = {v["name"] for v in facts.variables}
-        ticks = {"T_in", "rate_ratio"} <= names
-        out["tick-contract"] = [{"rule": "dynamic.tick-contract", "subject": "step-size invariance",
-                                 "kind": "tick-contract", "ticks": ticks}]
+        out["tick-contract"] = [tick_contract_case(facts)]
     if reference is not None:
         out["crosscheck"] = [{"rule": "crosscheck", "subject": reference.name, "kind": "simulate",
                               **reference.simulation()}]
     return out
+
+
+def tick_grid(facts):
+    """The tick grid our FMUs declare by their ``T_in`` and ``rate_ratio`` (the ``ticks`` of a
+    ``tick-contract`` case), or None."""
+    names = {v["name"] for v in facts.variables}
+    if not {"T_in", "rate_ratio"} <= names:
+        return None
+    T_in, m = facts.start("T_in"), int(facts.start("rate_ratio"))
+    return {"unit": T_in, "finest": T_in / m, "what": f"controller ticks (T_in = {T_in:g} s, rate_ratio = {m})"}
+
+
+def tick_contract_case(facts, ticks=None):
+    """The ``tick-contract`` case (DESIGN.md §5) on ``ticks`` (default :func:`tick_grid`)."""
+    return {"rule": "dynamic.tick-contract", "subject": "step-size invariance", "kind": "tick-contract",
+            "ticks": ticks or tick_grid(facts)}
 
 
 def static_skips(root):

@@ -2,7 +2,8 @@
 
 A reference for model ``M`` is ``M_ref.csv`` (time and the reference outputs), ``M_ref.opt`` (``StartTime``,
 ``StopTime``, ``StepSize``, ``RelTol``) and optionally ``M_in.csv`` (input signals), anywhere below the
-``--reference`` folder (e.g. the cross-check tree ``fmus/2.0/cs/<platform>/<tool>/<version>/M/``). The
+``--reference`` folder (e.g. the cross-check tree ``fmus/2.0/cs/<platform>/<tool>/<version>/M/``, for an
+FMI 3.0 FMU ``fmus/3.0/cs/<platform tuple>/...``, preferred to another version's files of the same model). The
 FMU is simulated with fmpy in a child process (:mod:`.dynamic`, kind ``simulate``) at ``StepSize`` and
 every reference output is judged as :func:`fmpy.util.validate_result` does: the result must stay inside a
 band around the reference (:func:`fmpy.util.validate_signal`: 10 % of the signal's range, 20 samples wide).
@@ -52,12 +53,18 @@ class Reference:
         return spec
 
 
-def find_reference(directory, model):
+def find_reference(directory, model, fmi_version=None):
     """The :class:`Reference` of ``model`` below ``directory``, or None.
 
-    Prefers ``<directory>/.../<model>/<model>_ref.csv`` (the cross-check layout) over a loose file.
+    Prefers ``<directory>/.../<model>/<model>_ref.csv`` (the cross-check layout) over a loose file, and
+    with ``fmi_version`` (``"2.0"``, ``"3.0"``) one below ``fmus/<fmi_version>/`` over another version's.
     """
-    found = sorted(Path(directory).rglob(f"{model}_ref.csv"), key=lambda p: (p.parent.name != model, str(p)))
+    def rank(p):
+        parts = p.relative_to(directory).parts
+        other = fmi_version is not None and "fmus" in parts and fmi_version not in parts
+        return p.parent.name != model, other, str(p)
+
+    found = sorted(Path(directory).rglob(f"{model}_ref.csv"), key=rank)
     for ref_csv in found:
         opt = ref_csv.with_name(f"{model}_ref.opt")
         if opt.is_file():

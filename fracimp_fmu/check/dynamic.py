@@ -16,7 +16,7 @@ The probes stay within the FMU's ``DefaultExperiment`` (from ``startTime``, in s
 ``fmi2GetBooleanStatus(fmi2Terminated)`` is true, FMI 2.0.4 §4.2.3) is not stepped again: the probes
 compare what it gave until then.
 
-Kinds of case (``case["kind"]``): ``exports`` (the FMI 2.0 functions the binary must export),
+Kinds of case (``case["kind"]``): ``exports`` (the functions the binary must export, ``host.FUNCTIONS``),
 ``sequence`` (instantiate, setup, init, steps, terminate, free), ``feedthrough`` (outputs declared without
 a dependency on an input do not move when it is set), ``reset``, ``two-instances``, ``state`` and
 ``serialize`` (round trips of the FMU state), ``variable-step``, ``refuse`` (a bad input or a call out of
@@ -36,20 +36,10 @@ import threading
 import time
 from contextlib import contextmanager, nullcontext
 
-__all__ = ["CASE_TAG", "FMI2_FUNCTIONS", "run_group", "main"]
+__all__ = ["CASE_TAG", "run_group", "main"]
 
 CASE_TAG = "FRACIMP-CHECK-CASE "
 STDERR_TAIL = 3000
-FMI2_FUNCTIONS = (
-    "fmi2GetTypesPlatform", "fmi2GetVersion", "fmi2SetDebugLogging", "fmi2Instantiate", "fmi2FreeInstance",
-    "fmi2SetupExperiment", "fmi2EnterInitializationMode", "fmi2ExitInitializationMode", "fmi2Terminate",
-    "fmi2Reset", "fmi2GetReal", "fmi2GetInteger", "fmi2GetBoolean", "fmi2GetString", "fmi2SetReal",
-    "fmi2SetInteger", "fmi2SetBoolean", "fmi2SetString", "fmi2GetFMUstate", "fmi2SetFMUstate",
-    "fmi2FreeFMUstate", "fmi2SerializedFMUstateSize", "fmi2SerializeFMUstate", "fmi2DeSerializeFMUstate",
-    "fmi2GetDirectionalDerivative", "fmi2SetRealInputDerivatives", "fmi2GetRealOutputDerivatives",
-    "fmi2DoStep", "fmi2CancelStep", "fmi2GetStatus", "fmi2GetRealStatus", "fmi2GetIntegerStatus",
-    "fmi2GetBooleanStatus", "fmi2GetStringStatus",
-)
 _REFUSED = ("Error", "Discard")
 _N_STEPS = 100
 _MIN_STEPS = 20  # fewer default steps than this in the default experiment: the probes step shorter
@@ -297,19 +287,16 @@ def _first_difference(a, b, names, k0=0):
 def _exports(p, case):
     import ctypes
 
+    functions = p.host.FUNCTIONS
     lib = ctypes.CDLL(str(p.host.library_path(p.md, p.unzipdir)))
-    missing = [f for f in FMI2_FUNCTIONS if not hasattr(lib, f)]
+    missing = [f for f in functions if not hasattr(lib, f)]
     if missing:
-        return [_finding(case, "fail", f"the binary does not export {', '.join(missing)} (FMI 2.0 requires all "
-                                       f"{len(FMI2_FUNCTIONS)} co-simulation functions)")]
-    lib.fmi2GetVersion.restype = ctypes.c_char_p
-    lib.fmi2GetTypesPlatform.restype = ctypes.c_char_p
-    version, platform = lib.fmi2GetVersion().decode(), lib.fmi2GetTypesPlatform().decode()
-    if version != "2.0" or platform != "default":
-        return [_finding(case, "fail", f"fmi2GetVersion() = {version!r}, fmi2GetTypesPlatform() = {platform!r} "
-                                       f"(expected '2.0', 'default')")]
-    return [_finding(case, "pass", f"all {len(FMI2_FUNCTIONS)} FMI 2.0 co-simulation functions exported; "
-                                   f"version {version}, types platform {platform}")]
+        return [_finding(case, "fail", f"the binary does not export {', '.join(missing)} ({p.host.STANDARD} requires "
+                                       f"all {len(functions)} co-simulation functions)")]
+    problem, said = p.host.identify(lib)
+    if problem:
+        return [_finding(case, "fail", problem)]
+    return [_finding(case, "pass", f"all {len(functions)} {p.host.STANDARD} co-simulation functions exported; {said}")]
 
 
 def _ended(p, inst):
@@ -340,13 +327,13 @@ def _feedthrough(p, case):
     inputs = {v.name for v in p.inputs}
     checks = []
     for u in md.outputs:
-        if u.dependencies is None or u.variable.type != "Real":
+        if u.dependencies is None or u.variable.type not in p.host.COMPARED:
             continue
         free = inputs - {d.name for d in u.dependencies}
         if free:
             checks.append((u.variable.name, sorted(free)))
     if not checks:
-        return [_finding(case, "skip", "no Real output declares itself independent of a Real input")]
+        return [_finding(case, "skip", "no output declares itself independent of a Real input")]
     inst = p.new("feedthrough")
     p.init(inst)
     p.run(inst, 0, 5)
@@ -479,7 +466,7 @@ def _variable_step(p, case):
     end = p.t0 + p.n * p.h * (1 + 1e-9)
     taken = 0
     for i in range(3 * len(factors)):
-        h = p.h * factors[i % len(factors)]
+        h = inst.until_tick(t, p.h * factors[i % len(factors)])
         if t + h > end:
             break
         inst.set(**p.signal(t))
@@ -546,12 +533,15 @@ def _said(messages):
 
 
 def _tick_contract(p, case):
-    """DESIGN.md §5: for the same input samples the outputs at common points do not depend on the step."""
-    if case["ticks"]:
-        T_in, m = float(p.vars["T_in"].start), int(p.vars["rate_ratio"].start)
-        unit = T_in
-        steps = [T_in / m, T_in, 5 * T_in, 0.7 * T_in]
-        exact, what = True, f"controller ticks (T_in = {T_in:g} s, rate_ratio = {m})"
+    """DESIGN.md §5: for the same input samples the outputs at common points do not depend on the step.
+
+    ``case["ticks"]``: the declared tick grid ``{"unit", "finest", "what"}`` [s] (the input period, the
+    fastest tick), or None (no internal ticks: the outputs of exact integration agree to 1e-9)."""
+    ticks = case["ticks"]
+    if ticks:
+        unit, finest = ticks["unit"], ticks["finest"]
+        steps = [finest, unit, 5 * unit, 0.7 * unit]
+        exact, what = True, ticks["what"]
     else:
         unit = p.h
         steps = [p.h, 5 * p.h, 10 * p.h, 7 * p.h]
@@ -569,7 +559,7 @@ def _tick_contract(p, case):
             inst.set(**{name: lv[int((k * h) / block + 1e-9)] for name, lv in levels.items()})
             status = inst.step(p.t0 + k * h, h)
             if status:
-                return [_finding(case, "fail", f"fmi2DoStep(t = {p.t0 + k * h!r}, h = {h!r}) returned "
+                return [_finding(case, "fail", f"{p.host.API}DoStep(t = {p.t0 + k * h!r}, h = {h!r}) returned "
                                                f"{p.host.STATUS[status]}; log: {p.messages()}")]
             rows.append(inst.get(*p.outputs))
         inst.free()

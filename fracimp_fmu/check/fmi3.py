@@ -29,6 +29,8 @@ the clocks ticked by the probe (:class:`.host3.Instance`).
 """
 
 import json
+import os
+import re
 import subprocess
 import sys
 import time
@@ -53,6 +55,9 @@ SECTIONS3 = {
     "dynamic.out-of-order": _FMI3 + "§2.3, §4.2",
     "dynamic.bad-input": _FMI3 + "§2.2.7.3, §2.4.7",
     "dynamic.event-mode": _FMI3 + "§2.2.8, §2.3.5, §4.2",
+    "dynamic.exports": _FMI3 + "§2.2.1, §4.2",
+    "dynamic.feedthrough": _FMI3 + "§2.4.8",
+    "dynamic.tick-contract": "DESIGN.md §5 (FMI 3.0 §4.2.1)",
 }
 """The section of FMI 3.0 each rule enforces for an FMI 3.0 FMU (FMI 3.0.2: §2.2.7.3 min/max range
 violations, §2.2.7.4 the complete FMU state, §2.2.8 clocks, §2.3 the state machine, §2.3.1 its super state
@@ -115,9 +120,63 @@ def _clock_schedule(root, h):
     return clocks, None if clocks else "no clocks"
 
 
-def groups3(root):
+def _clock_ticks(clocks):
+    """The tick grid of periodic input clocks ``[(vr, interval, shift)]`` (the ``ticks`` of a
+    ``tick-contract`` case), or None when they declare none the probe can use (an interval not declared, a
+    shift, the slowest interval not a whole multiple of the fastest)."""
+    intervals = [iv for _, iv, _ in clocks]
+    if not intervals or None in intervals or any(shift for _, _, shift in clocks):
+        return None
+    unit, finest = max(intervals), min(intervals)
+    if abs(unit / finest - round(unit / finest)) > 1e-9 * unit / finest:
+        return None
+    return {"unit": unit, "finest": finest,
+            "what": f"clock ticks (periodic input clocks of {', '.join(f'{iv:g}' for iv in sorted(set(intervals)))} s)"}
+
+
+def _is_ours3(root):
+    """An FMI 3.0 FMU of ``fracimp build --standalone --fmi-version 3`` (its generationTool)."""
+    return re.fullmatch(r"fracimp-fmu \S+ \(standalone\)", root.get("generationTool", "")) is not None
+
+
+_EVENT = " (eventModeUsed = true)"
+_CLOCKED_SET = ("FMI 3.0 §2.2.8 lets the importer set a clocked variable only in Event Mode while its clock is "
+                "active; it does not require the FMU to detect a set at another time")
+
+
+def _in_event_mode(cases):
+    """The refusal ``cases`` again with eventModeUsed = true: rule ``dynamic.event-mode``, labels and
+    subjects marked."""
+    for c in cases:
+        c.update(rule="dynamic.event-mode", subject=c["subject"] + _EVENT, label=c["label"] + _EVENT,
+                 section=SECTIONS3["dynamic.event-mode"])
+    return cases
+
+
+def _clocked_set_cases(facts):
+    """A clocked input set in Step Mode with eventModeUsed = true: each must be refused (FMI 3.0 §2.2.8)."""
+    t0, h = facts.t0, facts.h
+    cases = []
+    for v in facts.variables:
+        if v["causality"] != "input" or not v["typed"].get("clocks") or v["type"] not in ("Real", "Integer"):
+            continue
+        start = facts.start(v["name"]) or 0
+        value = start + 1.0 if v["type"] == "Real" else start + 1
+        cases.append({"rule": "dynamic.event-mode", "subject": v["name"] + _EVENT, "kind": "refuse",
+                      "label": f"clocked input {v['name']} set in Step Mode{_EVENT}",
+                      "actions": [["init", {}], ["step", t0, h], ["set_vr", v["fmi_type"], v["vr"], value],
+                                  ["step", t0 + h, h]],
+                      "offending": 2, "beyond": _CLOCKED_SET, "section": _FMI3 + "§2.2.8"})
+    return cases
+
+
+def groups3(root, reference=None):
     """The dynamic cases for an FMI 3.0 Co-Simulation FMU beyond the call sequence, by group:
-    ``{group: (probe options, [case, ...])}``; and the findings of groups that do not apply (dicts)."""
+    ``{group: (probe options, [case, ...])}``; and the findings of groups that do not apply (dicts).
+
+    ``reference``: a :class:`~.crosscheck.Reference` (or None) adds the cross-check simulation."""
+    from .cases import tick_contract_case, tick_grid
+
     facts = FmuFacts3(root)
     flags = facts.flags
     plain = {"fmi": 3}
@@ -135,36 +194,67 @@ def groups3(root):
             out.append(case(rule or "dynamic.state", "canSerializeFMUState", "serialize", suffix))
         return out
 
+    def refusals():
+        found = {}
+        for name, cases in (("out-of-order", out_of_order_cases(facts, FMI3_API)),
+                            ("bad-input", bad_input_cases(facts))):
+            for c in cases:
+                c["section"] = SECTIONS3[c["rule"]]
+                if "beyond" in c:
+                    c["beyond"] = _BEYOND3[c["beyond"]]
+            found[name] = cases
+        return found
+
+    def skip(rule, subject, message):
+        skips.append({"rule": rule, "subject": subject, "outcome": "skip", "section": SECTIONS3[rule],
+                      "message": message})
+
     out, skips = {}, []
+    out["exports"] = (plain, [case("dynamic.exports", "binary", "exports")])
+    out["feedthrough"] = (plain, [case("dynamic.feedthrough", "ModelStructure/Output", "feedthrough")])
     basic = core()
     out["reset"] = (plain, basic[:1])
     out["two-instances"] = (plain, basic[1:2])
     if basic[2:]:
         out["state"] = (plain, basic[2:])
+    variable = case("dynamic.variable-step", "canHandleVariableCommunicationStepSize", "variable-step")
     if flags.get("canHandleVariableCommunicationStepSize"):
-        out["variable-step"] = (plain, [case("dynamic.variable-step", "canHandleVariableCommunicationStepSize",
-                                             "variable-step")])
+        out["variable-step"] = (plain, [variable])
     for flag, rule in (("canGetAndSetFMUState", "dynamic.state"), ("canSerializeFMUState", "dynamic.state"),
                        ("canHandleVariableCommunicationStepSize", "dynamic.variable-step")):
         if not flags.get(flag):
-            skips.append({"rule": rule, "subject": flag, "outcome": "skip", "section": SECTIONS3[rule],
-                          "message": f"{flag} is not advertised: not tested"})
-    for name, cases in (("out-of-order", out_of_order_cases(facts, FMI3_API)), ("bad-input", bad_input_cases(facts))):
-        for c in cases:
-            c["section"] = SECTIONS3[c["rule"]]
-            if "beyond" in c:
-                c["beyond"] = _BEYOND3[c["beyond"]]
+            skip(rule, flag, f"{flag} is not advertised: not tested")
+    for name, cases in refusals().items():
         if cases:
             out[name] = (plain, cases)
+    clocks, why = _clock_schedule(root, facts.h)
+    ticks = tick_grid(facts) or _clock_ticks(clocks)
+    if ticks or _is_ours3(root):
+        out["tick-contract"] = (plain, [{**tick_contract_case(facts, ticks),
+                                         "section": SECTIONS3["dynamic.tick-contract"]}])
+    else:
+        skip("dynamic.tick-contract", "step-size invariance", "the FMU declares no ticks (no T_in and rate_ratio, "
+             "no periodic input clocks with declared intervals): not tested")
+    if reference is not None:
+        out["crosscheck"] = (plain, [{"rule": "crosscheck", "subject": reference.name, "kind": "simulate",
+                                      **reference.simulation()}])
     if flags.get("hasEventMode"):
-        clocks, why = _clock_schedule(root, facts.h)
         if why is None:
-            out["event-mode"] = ({"fmi": 3, "event_mode": True, "clocks": clocks},
-                                 core("dynamic.event-mode", " (eventModeUsed = true)"))
+            events = {"fmi": 3, "event_mode": True, "clocks": clocks}
+            cases = core("dynamic.event-mode", _EVENT)
+            if flags.get("canHandleVariableCommunicationStepSize"):
+                cases.append({**variable, "rule": "dynamic.event-mode", "subject": variable["subject"] + _EVENT,
+                              "label": "variable-step" + _EVENT, "section": SECTIONS3["dynamic.event-mode"]})
+            out["event-mode"] = (events, cases)
+            # the parameters are set in Initialization Mode, the same with Event Mode: the inputs' cases only
+            found = refusals()
+            found["bad-input"] = [c for c in found["bad-input"] if c["actions"][0] == ["init", {}]]
+            refused = [c for cases in found.values() for c in _in_event_mode(cases)] + _clocked_set_cases(facts)
+            if refused:
+                out["event-mode-refusals"] = (events, refused)
         else:
-            skips.append({"rule": "dynamic.event-mode", "subject": "CoSimulation/@hasEventMode", "outcome": "skip",
-                          "section": SECTIONS3["dynamic.event-mode"],
-                          "message": f"the probes with eventModeUsed = true and clocks ticked not run: {why}"})
+            skip("dynamic.event-mode", "CoSimulation/@hasEventMode",
+                 f"the probes with eventModeUsed = true and clocks ticked not run: {why}")
     return out, skips
 
 
@@ -232,49 +322,68 @@ def _clocks(variables, cs, add):
             f"{len(clocks)} clock(s), declared consistently" if clocks else "no clocks")
 
 
-def check_dynamic3(unzipdir, root, timeout):
-    """``dynamic.call-sequence`` in a child process; returns its findings (a crash or hang is one)."""
+ROW_TAG = "FRACIMP-CHECK-ROW "
+
+
+def check_dynamic3(unzipdir, root, timeout, call_timeout=5.0):
+    """``dynamic.call-sequence`` in a child process; returns its findings (a crash or hang is one: a call
+    that does not return within ``call_timeout`` seconds fails, named, and ends the child)."""
+    from .dynamic import _HUNG_EXIT, CASE_TAG, _died
+
     de = root.find("DefaultExperiment")
     step = float(de.get("stepSize", "0.01")) if de is not None else 0.01
     t0 = time.perf_counter()
-    cmd = [sys.executable, "-m", "fracimp_fmu.check.fmi3", str(unzipdir), repr(step)]
+    cmd = [sys.executable, "-m", "fracimp_fmu.check.fmi3", str(unzipdir), repr(step), repr(call_timeout)]
+    timed_out = False
+    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     try:
-        proc = subprocess.run(cmd, capture_output=True, text=True, timeout=timeout)
+        out, err = proc.communicate(timeout=timeout)
     except subprocess.TimeoutExpired:
-        return [Finding("dynamic.call-sequence", "fmi3DoStep", "fail",
-                        f"the call sequence did not end within {timeout} s", time.perf_counter() - t0)]
-    lines = [line for line in proc.stdout.splitlines() if line.startswith("[")]
-    if not lines:
-        return [Finding("dynamic.call-sequence", "process", "fail",
-                        f"the child process died (exit code {proc.returncode}): {proc.stderr.strip()[-300:]}",
-                        time.perf_counter() - t0)]
-    rows = json.loads(lines[-1])
+        proc.kill()
+        out, err = proc.communicate()
+        timed_out = True
+    rows = []
+    for line in out.splitlines():
+        if line.startswith(ROW_TAG):
+            rows.append(json.loads(line[len(ROW_TAG):]))
+        elif line.startswith(CASE_TAG):  # the watchdog's finding on a hung call
+            rows += [(f["subject"], f["outcome"], f["message"]) for f in json.loads(line[len(CASE_TAG):])["findings"]]
+    if timed_out or proc.returncode not in (0, _HUNG_EXIT):
+        rows.append((rows[-1][0] if rows and rows[-1][1] == "running" else "process", "fail",
+                     f"the call sequence: {_died(proc.returncode, err, timed_out, timeout)}"))
+    rows = [r for r in rows if r[1] != "running"]
     share = (time.perf_counter() - t0) / max(1, len(rows))
     return [Finding("dynamic.call-sequence", subject, outcome, message, share, SECTIONS3["dynamic.call-sequence"])
             for subject, outcome, message in rows]
 
 
-def _sequence(unzipdir, step):
-    """Child: the call sequence without Event Mode and, for an FMU with ``hasEventMode``, with it;
-    returns ``[(subject, outcome, message)]``, each sequence up to its first failure."""
+def _emit(row):
+    sys.stdout.write(ROW_TAG + json.dumps(row) + "\n")
+    sys.stdout.flush()
+
+
+def _sequence(unzipdir, step, watch):
+    """Child: the call sequence without Event Mode and, for an FMU with ``hasEventMode``, with it; prints
+    each ``(subject, outcome, message)`` as it is judged, each sequence up to its first failure."""
     from pathlib import Path
     from xml.etree import ElementTree
 
     # Only the token and the identifier: a model description fmpy cannot read is still run.
     root = ElementTree.parse(Path(unzipdir) / "modelDescription.xml").getroot()
     cs = root.find("CoSimulation")
-    rows = _run(unzipdir, root.get("instantiationToken"), cs.get("modelIdentifier"), step, False)
-    if cs.get("hasEventMode") == "true" and all(outcome != "fail" for _, outcome, _ in rows):
-        rows += _run(unzipdir, root.get("instantiationToken"), cs.get("modelIdentifier"), step, True)
-    return rows
+    ok = _run(unzipdir, root.get("instantiationToken"), cs.get("modelIdentifier"), step, False, watch)
+    if cs.get("hasEventMode") == "true" and ok:
+        _run(unzipdir, root.get("instantiationToken"), cs.get("modelIdentifier"), step, True, watch)
 
 
-def _run(unzipdir, token, identifier, step, event_mode):
+def _run(unzipdir, token, identifier, step, event_mode, watch):
+    """One call sequence (:func:`_sequence`); True when it passed. Every FMI call runs under ``watch``
+    (:class:`.dynamic._Watch`): one that hangs is reported by its name, and the child ends."""
     from ctypes import byref, c_bool, c_double
 
     from fmpy.fmi3 import FMU3Slave
 
-    rows, messages = [], []
+    messages = []
     mode = f"eventModeUsed = {'true' if event_mode else 'false'}"
 
     def logger(env, status, category, message):
@@ -283,59 +392,84 @@ def _run(unzipdir, token, identifier, step, event_mode):
     def log():
         return f"; FMU log: {' | '.join(messages[-3:])}" if messages else ""
 
-    fmu = FMU3Slave(guid=token, unzipDirectory=unzipdir, modelIdentifier=identifier, instanceName="check")
+    def watched(name, call, *args):
+        watch.case = (0, {"rule": "dynamic.call-sequence", "subject": name, "kind": "sequence", "label": mode,
+                          "section": SECTIONS3["dynamic.call-sequence"]})
+        with watch(name, [a for a in args if isinstance(a, (int, float))]):
+            return call(*args)
+
     try:
-        fmu.instantiate(logMessage=logger, eventModeUsed=event_mode)
+        fmu = FMU3Slave(guid=token, unzipDirectory=unzipdir, modelIdentifier=identifier, instanceName="check")
+    except Exception as e:  # the library does not load, or lacks a function fmpy binds
+        _emit(("binary", "fail", f"{mode}: fmpy cannot load the binary: {type(e).__name__}: {e}"))
+        return False
+    try:
+        watched("fmi3InstantiateCoSimulation", lambda: fmu.instantiate(logMessage=logger, eventModeUsed=event_mode))
     except Exception as e:
-        return [("fmi3InstantiateCoSimulation", "fail", f"{mode}: {e}{log()}")]
+        _emit(("fmi3InstantiateCoSimulation", "fail", f"{mode}: {e}{log()}"))
+        return False
     dll, c = fmu.dll, fmu.component
     flags = [c_bool(), c_bool(), c_bool(), c_double()]
     update = [c_bool() for _ in range(5)] + [c_double()]
 
+    def fmi3(name, *args):
+        return watched(name, lambda *a: getattr(dll, name)(c, *a), *args)
+
     def settle():
         for _ in range(100):
-            status = dll.fmi3UpdateDiscreteStates(c, *map(byref, update))
+            status = fmi3("fmi3UpdateDiscreteStates", *map(byref, update))
             if status > 1 or not update[0].value or update[1].value:
                 return status
         messages.append("discreteStatesNeedUpdate still true after 100 calls")
         return 3
 
     def step_k(k):
-        status = dll.fmi3DoStep(c, k * step, step, True, *map(byref, flags))
+        status = fmi3("fmi3DoStep", k * step, step, True, *map(byref, flags))
         if status <= 1 and event_mode and flags[0].value:  # eventHandlingNeeded: one Event Mode
-            for call in (dll.fmi3EnterEventMode, settle, dll.fmi3EnterStepMode):
-                status = max(status, call(c) if call is not settle else call())
+            for call in (lambda: fmi3("fmi3EnterEventMode"), settle, lambda: fmi3("fmi3EnterStepMode")):
+                status = max(status, call())
                 if status > 1:
                     break
         return status
 
-    calls = [("fmi3EnterInitializationMode", lambda: dll.fmi3EnterInitializationMode(c, False, 0.0, 0.0, False, 0.0)),
-             ("fmi3ExitInitializationMode", lambda: dll.fmi3ExitInitializationMode(c))]
+    calls = [("fmi3EnterInitializationMode", lambda: fmi3("fmi3EnterInitializationMode", False, 0.0, 0.0, False,
+                                                          0.0)),
+             ("fmi3ExitInitializationMode", lambda: fmi3("fmi3ExitInitializationMode"))]
     if event_mode:
-        calls += [("fmi3UpdateDiscreteStates", settle), ("fmi3EnterStepMode", lambda: dll.fmi3EnterStepMode(c))]
+        calls += [("fmi3UpdateDiscreteStates", settle), ("fmi3EnterStepMode", lambda: fmi3("fmi3EnterStepMode"))]
     calls += [(f"fmi3DoStep #{k + 1}", lambda k=k: step_k(k)) for k in range(STEPS)]
     ended = None
     for name, call in calls:
+        _emit((name, "running", mode))  # the call a crash of the process is reported on
         status = call()
         if status > 1:
-            rows.append((name, "fail", f"{mode}: returned status {status}{log()}"))
-            return rows
+            _emit((name, "fail", f"{mode}: returned status {status}{log()}"))
+            return False
         if flags[1].value or update[1].value:
             ended = name
             break
     if ended:
-        rows.append((ended, "warn", f"{mode}: terminateSimulation = true, the FMU ended the simulation"))
-    status = dll.fmi3Terminate(c)
+        _emit((ended, "warn", f"{mode}: terminateSimulation = true, the FMU ended the simulation"))
+    _emit(("fmi3Terminate", "running", mode))
+    status = fmi3("fmi3Terminate")
     if status > 1:
-        rows.append(("fmi3Terminate", "fail", f"{mode}: returned status {status}{log()}"))
-        return rows
-    rows.append((f"call sequence ({mode})", "pass", f"instantiate, initialization, "
-                 f"{'Event Mode, ' if event_mode else ''}{STEPS} steps of {step!r} s, terminate: each returned "
-                 f"OK or Warning"))
-    dll.fmi3FreeInstance(c)
-    rows.append((f"fmi3FreeInstance ({mode})", "pass", "returned"))
-    return rows
+        _emit(("fmi3Terminate", "fail", f"{mode}: returned status {status}{log()}"))
+        return False
+    _emit((f"call sequence ({mode})", "pass", f"instantiate, initialization, "
+           f"{'Event Mode, ' if event_mode else ''}{STEPS} steps of {step!r} s, terminate: each returned "
+           f"OK or Warning"))
+    _emit(("fmi3FreeInstance", "running", mode))
+    fmi3("fmi3FreeInstance")
+    _emit((f"fmi3FreeInstance ({mode})", "pass", "returned"))
+    return True
 
 
 if __name__ == "__main__":
-    print(json.dumps(_sequence(sys.argv[1], float(sys.argv[2]))), flush=True)
+    import faulthandler
+
+    from .dynamic import _Watch
+
+    faulthandler.enable()
+    _sequence(sys.argv[1], float(sys.argv[2]), _Watch(float(sys.argv[3])))
+    sys.stdout.flush()
+    os._exit(0)

@@ -26,22 +26,49 @@ from fmpy.fmi2 import (FMU2Slave, fmi2CallbackAllocateMemoryTYPE, fmi2CallbackFr
                        fmi2CallbackFunctions, fmi2CallbackLoggerTYPE)
 from fmpy.logging import addLoggerProxy
 
-__all__ = ["API", "ENDED", "INSTANTIATE", "REAL", "RESULT_TAG", "STATUS", "Instance", "Log", "Messages", "args", "emit",
-           "fmi_name", "library_path", "load"]
+__all__ = ["API", "COMPARED", "ENDED", "FUNCTIONS", "INSTANTIATE", "REAL", "RESULT_TAG", "STANDARD", "STATUS",
+           "Instance", "Log", "Messages", "args", "emit", "fmi_name", "identify", "library_path", "load"]
 
 RESULT_TAG = "FRACIMP-RESULT "
 STATUS = ("OK", "Warning", "Discard", "Error", "Fatal", "Pending")
 API = "fmi2"
 INSTANTIATE = "fmi2Instantiate"
 REAL = ("Real",)
+COMPARED = ("Real",)
 ENDED = "fmi2Discard, fmi2Terminated = true: legal, FMI 2.0.4 §4.2.3"
+STANDARD = "FMI 2.0"
 """For the probes of :mod:`.dynamic` (as :mod:`.host3` for FMI 3.0): the functions' prefix, the
-instantiation, the real types, how an FMU ends itself legally."""
+instantiation, the real types (inputs the probes drive), the output types the feedthrough probe compares,
+how an FMU ends itself legally, the standard's name."""
+FUNCTIONS = (
+    "fmi2GetTypesPlatform", "fmi2GetVersion", "fmi2SetDebugLogging", "fmi2Instantiate", "fmi2FreeInstance",
+    "fmi2SetupExperiment", "fmi2EnterInitializationMode", "fmi2ExitInitializationMode", "fmi2Terminate",
+    "fmi2Reset", "fmi2GetReal", "fmi2GetInteger", "fmi2GetBoolean", "fmi2GetString", "fmi2SetReal",
+    "fmi2SetInteger", "fmi2SetBoolean", "fmi2SetString", "fmi2GetFMUstate", "fmi2SetFMUstate",
+    "fmi2FreeFMUstate", "fmi2SerializedFMUstateSize", "fmi2SerializeFMUstate", "fmi2DeSerializeFMUstate",
+    "fmi2GetDirectionalDerivative", "fmi2SetRealInputDerivatives", "fmi2GetRealOutputDerivatives",
+    "fmi2DoStep", "fmi2CancelStep", "fmi2GetStatus", "fmi2GetRealStatus", "fmi2GetIntegerStatus",
+    "fmi2GetBooleanStatus", "fmi2GetStringStatus",
+)
+"""The functions a co-simulation binary must export (FMI 2.0.4 §2.1.1, §4.2)."""
 
 
 def fmi_name(method):
     """The FMI 2.0 function of an fmpy method name (``doStep`` -> ``fmi2DoStep``)."""
     return "fmi2" + method[0].upper() + method[1:]
+
+
+def identify(lib):
+    """What a loaded binary (:class:`ctypes.CDLL`) says it is: ``(problem or None, description)``."""
+    lib.fmi2GetVersion.restype = ctypes.c_char_p
+    lib.fmi2GetTypesPlatform.restype = ctypes.c_char_p
+    version, types = lib.fmi2GetVersion().decode(), lib.fmi2GetTypesPlatform().decode()
+    if version != "2.0" or types != "default":
+        return (f"fmi2GetVersion() = {version!r}, fmi2GetTypesPlatform() = {types!r} (expected '2.0', 'default')",
+                None)
+    return None, f"version {version}, types platform {types}"
+
+
 _libraries = []
 
 
@@ -187,6 +214,10 @@ class Instance:
             if terminated_status == 0 and terminated:
                 self.ended = t
         return status
+
+    def until_tick(self, t, h):
+        """The step from ``t`` the importer may take instead of ``h``: ``h`` (FMI 2.0 has no clocks)."""
+        return h
 
     def free(self):
         """Free the instance (never one that returned fmi2Fatal: pythonfmu released it already)."""

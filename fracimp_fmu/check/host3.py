@@ -12,6 +12,8 @@ outputs and enters Step Mode; a clocked output holds its value between ticks (FM
 Imports only the standard library and fmpy.
 """
 
+import ctypes
+import math
 from contextlib import nullcontext
 from pathlib import Path
 
@@ -21,12 +23,32 @@ from fmpy.fmi3 import FMU3Slave, fmi3Float64, fmi3IntervalQualifier, fmi3ValueRe
 
 from .host import STATUS, Messages
 
-__all__ = ["API", "ENDED", "INSTANTIATE", "REAL", "STATUS", "Instance", "Log", "fmi_name", "library_path", "load"]
+__all__ = ["API", "COMPARED", "ENDED", "FUNCTIONS", "INSTANTIATE", "REAL", "STANDARD", "STATUS", "Instance", "Log",
+           "fmi_name", "identify", "library_path", "load"]
 
 API = "fmi3"
 INSTANTIATE = "fmi3InstantiateCoSimulation"
 REAL = ("Float64", "Float32")
+COMPARED = ("Float64", "Float32", "Int8", "UInt8", "Int16", "UInt16", "Int32", "UInt32", "Int64", "UInt64", "Boolean",
+            "Enumeration")
 ENDED = "terminateSimulation = true: legal, FMI 3.0 §4.2"
+STANDARD = "FMI 3.0"
+_TYPES = ("Float32", "Float64", "Int8", "UInt8", "Int16", "UInt16", "Int32", "UInt32", "Int64", "UInt64", "Boolean",
+          "String", "Binary", "Clock")
+FUNCTIONS = (
+    "fmi3GetVersion", "fmi3SetDebugLogging", "fmi3InstantiateCoSimulation", "fmi3FreeInstance",
+    "fmi3EnterInitializationMode", "fmi3ExitInitializationMode", "fmi3EnterEventMode", "fmi3Terminate", "fmi3Reset",
+    *(f"fmi3{get}{t}" for get in ("Get", "Set") for t in _TYPES),
+    "fmi3GetNumberOfVariableDependencies", "fmi3GetVariableDependencies", "fmi3GetFMUState", "fmi3SetFMUState",
+    "fmi3FreeFMUState", "fmi3SerializedFMUStateSize", "fmi3SerializeFMUState", "fmi3DeserializeFMUState",
+    "fmi3GetDirectionalDerivative", "fmi3GetAdjointDerivative", "fmi3EnterConfigurationMode",
+    "fmi3ExitConfigurationMode", "fmi3GetIntervalDecimal", "fmi3GetIntervalFraction", "fmi3GetShiftDecimal",
+    "fmi3GetShiftFraction", "fmi3SetIntervalDecimal", "fmi3SetIntervalFraction", "fmi3SetShiftDecimal",
+    "fmi3SetShiftFraction", "fmi3EvaluateDiscreteStates", "fmi3UpdateDiscreteStates",
+    "fmi3EnterStepMode", "fmi3GetOutputDerivatives", "fmi3DoStep",
+)
+"""The functions a Co-Simulation binary must export (FMI 3.0 §2.2.1: every common function and every one
+of Co-Simulation, §4.2; those of Model Exchange and Scheduled Execution need not be there)."""
 _METHODS = {"getFMUstate": "getFMUState", "setFMUstate": "setFMUState", "freeFMUstate": "freeFMUState",
             "serializeFMUstate": "serializeFMUState", "deSerializeFMUstate": "deserializeFMUState"}
 _SETTLE = 100
@@ -47,6 +69,15 @@ class Log(Messages):
 
 def library_path(md, unzipdir):
     return Path(unzipdir) / "binaries" / platform_tuple / f"{md.coSimulation.modelIdentifier}{sharedLibraryExtension}"
+
+
+def identify(lib):
+    """What a loaded binary (:class:`ctypes.CDLL`) says it is: ``(problem or None, description)``."""
+    lib.fmi3GetVersion.restype = ctypes.c_char_p
+    version = lib.fmi3GetVersion().decode()
+    if not version.startswith("3."):
+        return f"fmi3GetVersion() = {version!r} (expected '3.x')", None
+    return None, f"version {version}"
 
 
 def load(fmu, unzipdir):
@@ -208,6 +239,16 @@ class Instance:
                 self.ended = t
                 return 2
         return status
+
+    def until_tick(self, t, h):
+        """The step from ``t`` the importer may take instead of ``h``: with Event Mode, up to the next tick
+        of a clock at most (a step never passes one)."""
+        for _, interval, shift in self.clocks:
+            if interval:
+                j = (t - self.t0 - shift) / interval
+                h = min(h, self.t0 + shift + (round(j) + 1 if _on_grid(t - self.t0 - shift, interval)
+                                              else math.ceil(j)) * interval - t)
+        return h
 
     def free(self):
         if not self.fatal and not self.freed:

@@ -92,6 +92,22 @@ def _findings(rows, strict):
     return out
 
 
+def _judged(rows, ref):
+    """The findings of a group's ``rows`` (:func:`_findings`); the cross-check run's data compared with
+    the reference ``ref`` here."""
+    out = []
+    for f, data in rows:
+        if data is None:
+            out.append(f)
+            continue
+        t = time.perf_counter()
+        found = compare(data, ref.reference(), ref.options()["StopTime"])
+        for g in found:
+            g.seconds = f.seconds / max(1, len(found)) + (time.perf_counter() - t) / len(found)
+        out += found
+    return out
+
+
 # The static rules run one FMU at a time: fmpy's validator (lxml) parses the FMI schema, and libxml2's
 # lazy set-up of its built-in schema types is not thread safe: two first parses at once failed every FMU
 # in CI ("Internal error: xmlSchemaPValAttrNodeValue, the given type is not a built-in type").
@@ -109,23 +125,21 @@ def _check_one(path, reference, pool, tell, *, timeout, call_timeout, strict, ma
         return report
     report.model = root.get("modelName") or path.stem
     tell(f"{path.name}: static checks done ({len(static)} findings)")
-    if root.get("fmiVersion", "").startswith("3."):
-        if reference is not None:
+    fmi3 = root.get("fmiVersion", "").startswith("3.")
+    ref = None
+    if reference is not None:
+        ref = find_reference(reference, report.model, "3.0" if fmi3 else "2.0")
+        if ref is None:
             report.findings.append(Finding("crosscheck", report.model, "skip",
-                                           "the Cross-Check comparison runs on FMI 2.0 FMUs only"))
-        _check_fmi3(path, root, report, pool, tell, timeout=timeout, call_timeout=call_timeout, strict=strict)
+                                           f"no {report.model}_ref.csv with {report.model}_ref.opt below {reference}"))
+    if fmi3:
+        _check_fmi3(path, root, ref, report, pool, tell, timeout=timeout, call_timeout=call_timeout, strict=strict)
         report.seconds = time.perf_counter() - t0
         return report
     if any(f.rule == "static.binary" and f.outcome == "fail" for f in static):
         report.findings.append(Finding("dynamic", "binary", "skip", "no binary for this platform: nothing to run"))
         report.seconds = time.perf_counter() - t0
         return report
-    ref = None
-    if reference is not None:
-        ref = find_reference(reference, report.model)
-        if ref is None:
-            report.findings.append(Finding("crosscheck", report.model, "skip",
-                                           f"no {report.model}_ref.csv with {report.model}_ref.opt below {reference}"))
     unzipdir = Path(tempfile.mkdtemp(prefix=f"fracimp_check_{report.model}_"))
     try:
         try:
@@ -148,16 +162,7 @@ def _check_one(path, reference, pool, tell, *, timeout, call_timeout, strict, ma
             futures = {name: pool.submit(run_group, path, unzipdir, cases, **run)
                        for name, cases in todo.items()}
             for name, fut in futures.items():
-                rows = _findings(fut.result(), strict)
-                for f, data in rows:
-                    if data is not None:  # the cross-check run: compare here
-                        t = time.perf_counter()
-                        found = compare(data, ref.reference(), ref.options()["StopTime"])
-                        for g in found:
-                            g.seconds = f.seconds / max(1, len(found)) + (time.perf_counter() - t) / len(found)
-                        report.findings += found
-                    else:
-                        report.findings.append(f)
+                report.findings += _judged(_findings(fut.result(), strict), ref)
                 tell(f"{path.name}: {name} done")
             report.findings += [Finding(**s) for s in static_skips(root)]
     finally:
@@ -166,7 +171,7 @@ def _check_one(path, reference, pool, tell, *, timeout, call_timeout, strict, ma
     return report
 
 
-def _check_fmi3(path, root, report, pool, tell, *, timeout, call_timeout, strict):
+def _check_fmi3(path, root, ref, report, pool, tell, *, timeout, call_timeout, strict):
     """The dynamic rules of an FMI 3.0 Co-Simulation FMU (:mod:`.fmi3`), when its binary is there: the call
     sequence first, then the groups of :func:`.fmi3.groups3` side by side in ``pool``, as for FMI 2.0."""
     from .fmi3 import check_dynamic3, groups3
@@ -181,21 +186,22 @@ def _check_fmi3(path, root, report, pool, tell, *, timeout, call_timeout, strict
         except ArchiveError as e:
             report.findings.append(Finding("static.archive", e.member or "archive", "fail", str(e)))
             return
-        sequence = check_dynamic3(unzipdir, root, timeout)
+        sequence = check_dynamic3(unzipdir, root, timeout, call_timeout)
         report.findings += sequence
         tell(f"{path.name}: call sequence done")
-        todo, skips = groups3(root)
-        if any(f.outcome == "fail" and f.subject in ("fmi3InstantiateCoSimulation", "process", "fmi3DoStep")
+        todo, skips = groups3(root, ref)
+        if any(f.outcome == "fail" and f.subject in ("binary", "fmi3InstantiateCoSimulation", "process", "fmi3DoStep")
                for f in sequence):
-            report.findings += [Finding(f"dynamic.{name}", "fmi3InstantiateCoSimulation", "skip",
-                                        "not run: the call sequence fails (see dynamic.call-sequence)")
-                                for name in todo]
-            return
+            report.findings += [Finding(cases[0]["rule"], "fmi3InstantiateCoSimulation", "skip",
+                                        "not run: the call sequence fails (see dynamic.call-sequence)",
+                                        section=cases[0].get("section", ""))
+                                for name, (_, cases) in todo.items() if name != "exports"]
+            todo = {"exports": todo["exports"]}  # needs no instance: what the binary lacks, said
         run = {"timeout": timeout, "call_timeout": call_timeout}
         futures = {name: pool.submit(run_group, path, unzipdir, cases, probe=probe, **run)
                    for name, (probe, cases) in todo.items()}
         for name, fut in futures.items():
-            report.findings += [f for f, _ in _findings(fut.result(), strict)]
+            report.findings += _judged(_findings(fut.result(), strict), ref)
             tell(f"{path.name}: {name} done")
         report.findings += [Finding(**s) for s in skips]
     finally:

@@ -50,6 +50,22 @@ VARIANTS = {
                       "about": "as CSample3Plain, fmi3Reset crashes the process (SIGSEGV; a defect)"},
     "CSample3EventReset": {"clocks": "constant", "defines": ["DEFECT_EVENT_RESET"],
                            "about": "as CSample3, fmi3Reset keeps the filter state with eventModeUsed (a defect)"},
+    "CSample3Stuck": {"clocks": None, "defines": ["DEFECT_STUCK"],
+                      "about": "as CSample3Plain, fmi3DoStep never returns from 1 ms on (a defect)"},
+    "CSample3NoExport": {"clocks": None, "defines": ["DEFECT_NO_EXPORT"],
+                         "about": "as CSample3Plain, fmi3GetOutputDerivatives is not exported (a defect)"},
+    "CSample3Feedthrough": {"clocks": None, "defines": ["DEFECT_FEEDTHROUGH"], "y_dependencies": "10",
+                            "about": "as CSample3Plain, w moves y at once, but y is declared to depend on u only "
+                                     "(a defect)"},
+    "CSample3Ticks": {"clocks": "constant", "defines": ["DEFECT_TICKS"],
+                      "about": "as CSample3, without Event Mode one tick per step whatever its size (a defect)"},
+    "CSample3ClockedSet": {"clocks": "constant", "defines": ["DEFECT_CLOCKED_SET"],
+                           "about": "as CSample3, u is accepted in Step Mode with eventModeUsed (beyond the standard)"},
+    "CSample3EventLax": {"clocks": "constant", "defines": ["DEFECT_EVENT_LAX"],
+                         "about": "as CSample3, u and w accept NaN and inf in Event Mode (beyond the standard)"},
+    "CSample3EventFixedStep": {"clocks": "constant", "defines": ["DEFECT_FIXED_STEP"],
+                               "about": "as CSample3, refuses steps other than 0.5 ms though it says it handles "
+                                        "variable ones (a defect)"},
 }
 """The FMI 3.0 test FMUs: name -> the clocks' intervalVariability (``None``: no clocks), compile-time
 switches of ``csample.c`` and what it is."""
@@ -96,7 +112,7 @@ def model_description(name, guid):
 {chr(10).join(rows)}
   </ModelVariables>
   <ModelStructure>
-    <Output valueReference="11" dependencies="10 13"/>
+    <Output valueReference="11" dependencies="{variant.get("y_dependencies", "10 13")}"/>
     <Output valueReference="12" dependencies=""/>
 {initial}  </ModelStructure>
 </fmiModelDescription>

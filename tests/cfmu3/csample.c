@@ -23,6 +23,14 @@
  * -DDEFECT_FIXED_STEP: fmi3DoStep refuses every step size but DT, though the FMU says it handles variable ones.
  * -DDEFECT_ORDER: fmi3DoStep runs in Initialization Mode too (a defect). -DDEFECT_LAX: w accepts NaN and inf.
  * -DDEFECT_HANG: fmi3DoStep with a NaN step size never returns (a defect). -DDEFECT_CRASH: fmi3Reset crashes.
+ * -DDEFECT_STUCK: fmi3DoStep never returns from t = 1 ms on (a defect).
+ * -DDEFECT_NO_EXPORT: the binary does not export fmi3GetOutputDerivatives (a defect).
+ * -DDEFECT_FEEDTHROUGH: setting w moves y at once (y = z + w), direct feedthrough (a defect where the
+ * modelDescription declares y independent of w).
+ * -DDEFECT_TICKS: without eventModeUsed, fmi3DoStep runs one output tick per step whatever its size (ticks
+ * that follow the step: a defect of the tick contract).
+ * -DDEFECT_CLOCKED_SET: with eventModeUsed, u is accepted in Step Mode too (beyond the standard).
+ * -DDEFECT_EVENT_LAX: in Event Mode, u and w accept NaN and inf (beyond the standard).
  */
 
 #include <signal.h>
@@ -263,13 +271,19 @@ static fmi3Status check_value(Inst *m, fmi3ValueReference vr, char type, double 
     }
 #ifdef DEFECT_LAX
     if (type == 'F' && !isfinite(v) && vr != VR_W) {
+#elif defined(DEFECT_EVENT_LAX)
+    if (type == 'F' && !isfinite(v) && (vr == VR_A || m->mode != EVENT)) {
 #else
     if (type == 'F' && !isfinite(v)) {
 #endif
         logf_(m, fmi3Error, "valueReference %u: %g is not finite", vr, v);
         return fmi3Error;
     }
+#ifdef DEFECT_CLOCKED_SET
+    if (clocked(vr) && m->event_mode_used && m->mode == EVENT && !m->in_active) {
+#else
     if (clocked(vr) && m->event_mode_used && !(m->mode == EVENT && m->in_active)) {
+#endif
         logf_(m, fmi3Error, "u: clocked by inClock, settable only in Event Mode while inClock is active");
         return fmi3Error;
     }
@@ -278,7 +292,11 @@ static fmi3Status check_value(Inst *m, fmi3ValueReference vr, char type, double 
 
 static void apply_value(Inst *m, fmi3ValueReference vr, double v) {
     if (vr == VR_U) m->s.u = v;
+#ifdef DEFECT_FEEDTHROUGH
+    else if (vr == VR_W) m->s.w = v, m->s.y = m->s.z + v;
+#else
     else if (vr == VR_W) m->s.w = v;
+#endif
     else if (vr == VR_A) m->s.a = v;
     else if (vr == VR_ON) m->s.on = v != 0.0;
 }
@@ -715,12 +733,14 @@ fmi3Status fmi3EnterStepMode(fmi3Instance instance) {
     return fmi3OK;
 }
 
+#ifndef DEFECT_NO_EXPORT
 fmi3Status fmi3GetOutputDerivatives(fmi3Instance instance, const fmi3ValueReference vr[], size_t nvr,
                                     const fmi3Int32 orders[], fmi3Float64 values[], size_t nValues) {
     INST;
     (void)vr; (void)nvr; (void)orders; (void)values; (void)nValues;
     return refuse(m, "fmi3GetOutputDerivatives");
 }
+#endif
 
 fmi3Status fmi3DoStep(fmi3Instance instance, fmi3Float64 currentCommunicationPoint,
                       fmi3Float64 communicationStepSize, fmi3Boolean noSetFMUStatePriorToCurrentPoint,
@@ -757,6 +777,13 @@ fmi3Status fmi3DoStep(fmi3Instance instance, fmi3Float64 currentCommunicationPoi
               t, m->s.time);
         return fmi3Error;
     }
+#ifdef DEFECT_STUCK
+    if (t >= 1e-3 - TICK_TOL * DT) {
+        volatile int spin = 1;
+        while (spin) {
+        }
+    }
+#endif
 #ifdef DEFECT_FIXED_STEP
     if (fabs(h - DT) > 1e-9 * DT) {
         logf_(m, fmi3Error, "fmi3DoStep: only h = %g s", DT);
@@ -766,7 +793,11 @@ fmi3Status fmi3DoStep(fmi3Instance instance, fmi3Float64 currentCommunicationPoi
 #ifdef DEFECT_SHARED
     m->s.z = shared_z;
 #endif
+#ifdef DEFECT_TICKS
+    if (!m->event_mode_used) sample_ticks(&m->s, m->s.t0 + (double)m->s.k_next * DT, DT); /* one tick a step */
+#else
     if (!m->event_mode_used) sample_ticks(&m->s, t, h);
+#endif
 #ifdef DEFECT_SHARED
     shared_z = m->s.z;
 #endif
