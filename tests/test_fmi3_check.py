@@ -142,6 +142,17 @@ def test_a_broken_fmi3_fmu_fails_the_rule_of_its_defect(out, name):
     assert found[0].section == (SECTIONS3[rule] if name != "CSample3ClockedSet" else "FMI 3.0 §2.2.8")
 
 
+def test_a_step_size_refused_with_clocks_fails_the_variable_step_with_and_without_event_mode(out):
+    report = checked(out, "CSample3EventFixedStep", strict=True)
+    failed = {f.rule: f.message for f in report.failed}
+    assert failed.keys() == {"dynamic.variable-step", "dynamic.event-mode", "dynamic.tick-contract"}
+    # with Event Mode the steps end at the next clock tick: the half step from 0.5 ms is one of them
+    assert failed["dynamic.event-mode"] == failed["dynamic.variable-step"] == (
+        "fmi3DoStep(t = 0.0005, h = 0.00025) returned Error although canHandleVariableCommunicationStepSize = true; "
+        "log: [Error] fmi3DoStep: only h = 0.0005 s")
+    assert failed["dynamic.tick-contract"].startswith("fmi3DoStep(t = 0.0, h = 0.001) returned Error")
+
+
 def test_a_binary_that_lacks_a_function_fails_exports_and_the_rest_is_not_run(out):
     report = checked(out, "CSample3NoExport", strict=True)
     failed = {(f.rule, f.subject): f for f in report.failed}

@@ -464,9 +464,10 @@ def _variable_step(p, case):
     factors = (1.0, 0.5, 2.0, 0.7, 1.3, 0.25, 3.0)
     t = p.t0
     end = p.t0 + p.n * p.h * (1 + 1e-9)
-    taken = 0
+    taken = cut = 0
     for i in range(3 * len(factors)):
         h = inst.until_tick(t, p.h * factors[i % len(factors)])
+        cut += h < p.h * factors[i % len(factors)]
         if t + h > end:
             break
         inst.set(**p.signal(t))
@@ -484,8 +485,9 @@ def _variable_step(p, case):
         t += h
         taken += 1
     inst.free()
+    cut = f" ({cut} of them ended at the next clock tick)" if cut else ""
     return [_finding(case, "pass", f"{taken} steps of {', '.join(f'{f:g}' for f in factors)} x the "
-                                   f"default step: all {p.host.API}OK, outputs finite{_ended(p, inst)}")]
+                                   f"default step{cut}: all {p.host.API}OK, outputs finite{_ended(p, inst)}")]
 
 
 def _refuse(p, case):

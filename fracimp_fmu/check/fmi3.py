@@ -16,16 +16,22 @@ eventModeUsed = false), enter and exit Initialization Mode, 10 steps of the defa
 size, terminate, free (FMI 3.0 §4.2); for an FMU with ``hasEventMode`` the same again with
 eventModeUsed = true, through the Event Mode after initialization and one after each step that asks for
 it (``fmi3UpdateDiscreteStates`` until settled, at most 100 calls); each failing call named with its
-status.
+status. Every call runs under the hung-call watchdog (:class:`.dynamic._Watch`): one that does not
+return within the call timeout is reported by its name and arguments, and the child ends.
 
 The other dynamic groups (:func:`groups3`) are the FMI 2.0 groups' probes of :mod:`.dynamic` run on
 :mod:`.host3` instances, each group in a child process with the hung-call watchdog, judged by the same
-code; every finding cites its FMI 3.0 section (:data:`SECTIONS3`). ``dynamic.reset``, ``two-instances``,
-``state`` (where canGetAndSetFMUState / canSerializeFMUState), ``variable-step`` (where
+code; every finding cites its FMI 3.0 section (:data:`SECTIONS3`). ``dynamic.exports`` (the functions of
+:data:`.host3.FUNCTIONS`), ``feedthrough``, ``reset``, ``two-instances``, ``state`` (where
+canGetAndSetFMUState / canSerializeFMUState), ``variable-step`` (where
 canHandleVariableCommunicationStepSize), ``out-of-order`` and ``bad-input`` (a warning unless strict, as
-for FMI 2.0) run with eventModeUsed = false; for an FMU with ``hasEventMode`` and periodic input clocks,
-``dynamic.event-mode`` runs the reset, two-instances and state probes again with eventModeUsed = true,
-the clocks ticked by the probe (:class:`.host3.Instance`).
+for FMI 2.0), ``tick-contract`` (for an FMU that declares its ticks: ``T_in`` and ``rate_ratio``, or
+periodic input clocks; our plant: exact integration) and the cross-check simulation (with a reference)
+run with eventModeUsed = false. For an FMU with ``hasEventMode`` and periodic input clocks,
+``dynamic.event-mode`` runs the reset, two-instances, state and variable-step probes, the out-of-order
+cases and the inputs' bad-input cases again with eventModeUsed = true, the clocks ticked by the probe
+(:class:`.host3.Instance`), and a clocked input set in Step Mode, which must be refused (FMI 3.0 §2.2.8;
+a warning unless strict).
 """
 
 import json
