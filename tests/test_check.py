@@ -283,6 +283,17 @@ def test_find_reference_in_the_cross_check_layout(tmp_path):
                               "input": None}
 
 
+def test_find_reference_prefers_the_fmus_fmi_version(tmp_path):
+    for version in ("2.0", "3.0"):
+        folder = tmp_path / "fmus" / version / "cs" / "any" / "tool" / "1.0" / "M"
+        folder.mkdir(parents=True)
+        (folder / "M_ref.csv").write_text('"time","y"\n0,0\n1,1\n')
+        (folder / "M_ref.opt").write_text("StartTime, 0\nStopTime, 1\nStepSize, 0.1\nRelTol, 1e-4\n")
+    for version in ("2.0", "3.0"):
+        assert find_reference(tmp_path, "M", version).ref_csv.parts[-7] == version
+    assert find_reference(tmp_path, "M").ref_csv.parts[-7] == "2.0"  # no version: the first by path
+
+
 def test_allowed_ranges_from_min_max_and_our_descriptions():
     assert allowed_range({"min": "0", "max": "5"}) == (0.0, True, 5.0, True)
     assert allowed_range({}, "mass; allowed: (0, inf)") == (0.0, False, None, False)
