@@ -128,6 +128,8 @@ BROKEN = {
                            "clocked input u set in Step Mode (eventModeUsed = true): silently accepted"),
     "CSample3EventLax": ("dynamic.event-mode", "w (eventModeUsed = true)",
                          "input w = nan (eventModeUsed = true): silently accepted"),
+    "CSample3EventGap": ("dynamic.event-mode", "fmi3DoStep (eventModeUsed = true)",
+                         "fmi3DoStep with a gap in time (t = t_last + 3 h) (eventModeUsed = true): silently accepted"),
 }
 
 

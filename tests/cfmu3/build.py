@@ -63,6 +63,9 @@ VARIANTS = {
                            "about": "as CSample3, u is accepted in Step Mode with eventModeUsed (beyond the standard)"},
     "CSample3EventLax": {"clocks": "constant", "defines": ["DEFECT_EVENT_LAX"],
                          "about": "as CSample3, u and w accept NaN and inf in Event Mode (beyond the standard)"},
+    "CSample3EventGap": {"clocks": "constant", "defines": ["DEFECT_EVENT_GAP"],
+                         "about": "as CSample3, with eventModeUsed a step that does not start where the last one "
+                                  "ended is accepted (a defect)"},
     "CSample3EventFixedStep": {"clocks": "constant", "defines": ["DEFECT_FIXED_STEP"],
                                "about": "as CSample3, refuses steps other than 0.5 ms though it says it handles "
                                         "variable ones (a defect)"},

@@ -31,6 +31,7 @@
  * that follow the step: a defect of the tick contract).
  * -DDEFECT_CLOCKED_SET: with eventModeUsed, u is accepted in Step Mode too (beyond the standard).
  * -DDEFECT_EVENT_LAX: in Event Mode, u and w accept NaN and inf (beyond the standard).
+ * -DDEFECT_EVENT_GAP: with eventModeUsed, fmi3DoStep accepts a step that does not start where the last ended.
  */
 
 #include <signal.h>
@@ -772,7 +773,11 @@ fmi3Status fmi3DoStep(fmi3Instance instance, fmi3Float64 currentCommunicationPoi
         logf_(m, fmi3Error, "fmi3DoStep: communicationStepSize h = %g must be in (0, 1e4] s", h);
         return fmi3Error;
     }
+#ifdef DEFECT_EVENT_GAP
+    if (!m->event_mode_used && fabs(t - m->s.time) > TICK_TOL * DT) {
+#else
     if (fabs(t - m->s.time) > TICK_TOL * DT) {
+#endif
         logf_(m, fmi3Error, "fmi3DoStep: currentCommunicationPoint %.17g s is not the instance's time %.17g s",
               t, m->s.time);
         return fmi3Error;
