@@ -263,11 +263,13 @@ def test_b_without_event_mode_refuses_clocks_and_a_refuses_event_mode(builds):
         f.instantiate(eventModeUsed=True)
 
 
-def test_fmi_version_3_without_standalone_is_refused(tmp_path):
-    done = subprocess.run([sys.executable, "-m", "fracimp_fmu.cli", "build", "--fmi-version", "3", "--out",
-                           str(tmp_path)], capture_output=True, text=True)
+def test_clocks_without_standalone_are_refused(tmp_path):
+    """The FMI 3.0 pythonfmu build (tests/test_pythonfmu3.py) has no clocks: pythonfmu3 implements none."""
+    done = subprocess.run([sys.executable, "-m", "fracimp_fmu.cli", "build", "--fmi-version", "3", "--clocks",
+                           "--out", str(tmp_path)], capture_output=True, text=True)
     assert done.returncode != 0
-    assert "FMI 2.0 only" in done.stderr and "--standalone" in done.stderr
+    assert "pythonfmu3" in done.stderr and "no clocks" in done.stderr and "--standalone" in done.stderr
+    assert not list(tmp_path.iterdir())
 
 
 def test_b_clocked_state_round_trip_serialized(builds):

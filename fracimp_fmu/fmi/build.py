@@ -34,10 +34,11 @@ import zipfile
 from pathlib import Path
 
 from .. import __version__
+from .adapter import CoreAdapter
 from .bundle import PACKAGE_DIR, make_bundle, pythonfmu_runtime_files
 from .loader import PLATFORM, binary_entries
 from .model_description import complete_model_description
-from .slave import CoreSlave, filters_json
+from .slave import filters_json
 
 __all__ = ["DEFAULT_OUT", "FMU_NAMES", "SCRIPTS_DIR", "RuntimeImportWarning", "build_fmu", "build_fmus",
            "load_slave_class"]
@@ -73,7 +74,8 @@ def _isolated_imports(*prefixes):
 
 
 def load_slave_class(script):
-    """The :class:`CoreSlave` subclass an entry script defines (imported under a private module name)."""
+    """The slave class (a :class:`~.slave.CoreSlave` or, FMI 3.0, :class:`~.slave3.CoreSlave3` subclass) an
+    entry script defines (imported under a private module name)."""
     script = Path(script)
     name = f"_fracimp_entry_{script.stem}"
     spec = importlib.util.spec_from_file_location(name, script)
@@ -84,7 +86,7 @@ def load_slave_class(script):
     finally:
         del sys.modules[name]
     found = [c for c in vars(module).values()
-             if inspect.isclass(c) and issubclass(c, CoreSlave) and c.__module__ == name]
+             if inspect.isclass(c) and issubclass(c, CoreAdapter) and c.__module__ == name]
     if len(found) != 1:
         raise RuntimeError(f"{script} must define exactly one CoreSlave subclass, found {len(found)}")
     return found[0]
@@ -187,7 +189,7 @@ def _rewrite_archive(raw, dest, slave, guid, vendor, package, coefficients, star
                      'module."""\n')
         for f in pythonfmu_runtime_files():
             dst.write(f, runtime + f.name)
-        licence = _pythonfmu_licence()
+        licence = _pythonfmu_licence("pythonfmu")
         if licence:
             dst.writestr(runtime + "LICENSE", licence)
         if coefficients is not None:
@@ -196,11 +198,11 @@ def _rewrite_archive(raw, dest, slave, guid, vendor, package, coefficients, star
                                     indent=1))
 
 
-def _pythonfmu_licence():
+def _pythonfmu_licence(distribution):
     from importlib import metadata
 
     try:
-        files = metadata.files("pythonfmu") or []
+        files = metadata.files(distribution) or []
     except metadata.PackageNotFoundError:
         return None
     for f in files:
@@ -209,12 +211,17 @@ def _pythonfmu_licence():
     return None
 
 
-def build_fmus(out_dir=DEFAULT_OUT, names=FMU_NAMES, scripts_dir=SCRIPTS_DIR, progress=None, starts=None):
+def build_fmus(out_dir=DEFAULT_OUT, names=FMU_NAMES, scripts_dir=SCRIPTS_DIR, progress=None, starts=None,
+               fmi_version=2):
     """Build the named FMUs from ``scripts_dir/<name>.py``; returns their paths.
 
     ``progress`` (callable taking a line of text) reports each FMU and its build time; ``starts``
-    (``{model: {parameter: value}}``, :func:`.overrides.parse_overrides`) are baked start values.
+    (``{model: {parameter: value}}``, :func:`.overrides.parse_overrides`) are baked start values;
+    ``fmi_version`` 3: the FMI 3.0 FMUs (:mod:`.build3`; no cross-check files).
     """
+    from .build3 import build_fmu3
+
+    build = build_fmu3 if fmi_version == 3 else build_fmu
     starts = starts or {}
     paths = []
     for name in names:
@@ -222,10 +229,12 @@ def build_fmus(out_dir=DEFAULT_OUT, names=FMU_NAMES, scripts_dir=SCRIPTS_DIR, pr
         if not script.is_file():
             raise FileNotFoundError(f"no entry script {script} (the FMU entry scripts live in fmus/)")
         t = time.perf_counter()
-        paths.append(build_fmu(script, out_dir, starts.get(name)))
+        paths.append(build(script, out_dir, starts.get(name)))
         if progress:
             baked = ", ".join(f"{k}={v!r}" for k, v in starts.get(name, {}).items())
             progress(f"built {paths[-1]} in {time.perf_counter() - t:.1f} s" + (f" (baked: {baked})" if baked else ""))
+    if fmi_version == 3:
+        return paths
     # FMI Cross-Check artefacts (reference results of the library cores): see .crosscheck
     from .crosscheck import write_crosscheck
 
@@ -245,8 +254,8 @@ def add_arguments(parser):
     parser.add_argument("--standalone", action="store_true",
                         help="build the FMUs as generated C (no Python inside; see README: Standalone FMUs)")
     parser.add_argument("--fmi-version", type=int, choices=(2, 3), default=2, dest="fmi_version",
-                        help="FMI version of the FMUs (default 2; 3 with --standalone only: the pythonfmu FMUs "
-                             "are FMI 2.0; see README: FMI 3.0 FMUs)")
+                        help="FMI version of the FMUs (default 2; 3: FMI 3.0 Co-Simulation, built with pythonfmu3 "
+                             "or with --standalone as C; see README: FMI 3.0 FMUs)")
     parser.add_argument("--clocks", action="store_true",
                         help="with --standalone --fmi-version 3: the controllers declare their input and output "
                              "rates as clocks and have Event Mode (they still tick by themselves in importers "
@@ -261,8 +270,9 @@ def run(args):
     from .overrides import parse_overrides
 
     standalone, version = args.standalone, args.fmi_version
-    if version == 3 and not standalone:
-        raise ValueError("--fmi-version 3: the pythonfmu FMUs are FMI 2.0 only; add --standalone for FMI 3.0 FMUs")
+    if args.clocks and version == 3 and not standalone:
+        raise ValueError("--clocks needs --standalone: the FMI 3.0 pythonfmu FMUs are built with pythonfmu3 0.3.4, "
+                         "which implements no clocks (fracimp build --standalone --fmi-version 3 --clocks)")
     if args.clocks and not (standalone and version == 3):
         raise ValueError("--clocks needs --standalone --fmi-version 3 (FMI 2.0 has no clocks)")
     unknown = sorted(set(args.names) - set(FMU_NAMES))
@@ -280,7 +290,7 @@ def run(args):
         return 0
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always", RuntimeImportWarning)
-        build_fmus(args.out, names=args.names, progress=print, starts=starts)
+        build_fmus(args.out, names=args.names, progress=print, starts=starts, fmi_version=version)
     for w in caught:
         print(f"warning: {w.message}", file=sys.stderr)
     return 0

@@ -23,7 +23,7 @@ __all__ = ["Bundle", "BundleError", "Closure", "import_closure", "make_bundle", 
 PACKAGE = "fracimp_fmu"
 PACKAGE_DIR = Path(__file__).resolve().parents[1]
 # Importable at FMU run time besides the standard library.
-RUNTIME_ALLOWED = {"numpy", "pythonfmu"}
+RUNTIME_ALLOWED = {"numpy", "pythonfmu", "pythonfmu3"}
 _PYTHONFMU_RUNTIME = ("_version.py", "default_experiment.py", "enums.py", "fmi2slave.py", "logmsg.py",
                       "variables.py")
 
@@ -219,11 +219,12 @@ def _rewrite_entry(source, bundle_name):
     return out
 
 
-def make_bundle(script, model, work_dir, extra_files=None):
+def make_bundle(script, model, work_dir, extra_files=None, runtime=None):
     """Write the bundled package and the renamed entry script for ``model`` into ``work_dir``.
 
     ``extra_files`` (``{path relative to the package: bytes}``) are written into the bundle after the
-    package files (they replace a file of the same name) and enter the hash.
+    package files (they replace a file of the same name) and enter the hash; ``runtime``: the pythonfmu
+    runtime files the FMU carries (they enter the hash; default :func:`pythonfmu_runtime_files`).
     """
     extra_files = dict(extra_files or {})
     script = Path(script)
@@ -231,7 +232,7 @@ def make_bundle(script, model, work_dir, extra_files=None):
     closure = import_closure(ast.parse(source, str(script)))
     files = sorted({*closure.files, PACKAGE_DIR / "fmi" / "memory.py"})
     data = _data_files(files)
-    runtime = pythonfmu_runtime_files()
+    runtime = pythonfmu_runtime_files() if runtime is None else runtime
     h = hashlib.sha256()
     h.update(model.encode() + b"\0" + source.encode() + b"\0")
     contents = {str(f.relative_to(PACKAGE_DIR)): f.read_bytes() for f in [*files, *data]}

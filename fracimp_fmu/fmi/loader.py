@@ -18,6 +18,10 @@ On the host the recorded values can be overridden with ``FRACIMP_PYTHON_LIBRARY`
 ``FRACIMP_PYTHON_HOME`` (else ``PYTHONHOME`` if set) and ``FRACIMP_PYTHON_PATH`` (``:``-separated);
 ``FRACIMP_LOADER_FASTPATH=0`` turns the fast path off (every call then goes through pythonfmu).
 
+The FMI 3.0 pythonfmu FMUs (``fracimp build --fmi-version 3``) get ``loader3.c`` the same way, in front of
+pythonfmu3's binary (``binaries/x86_64-linux/<modelIdentifier>.pythonfmu3.so``); both share the runtime
+loading, thread states and claims of ``loader_python.h``.
+
 The C compiler is ``$CC`` if set (only that one), else ``gcc`` or ``cc``. Without one the FMU keeps
 pythonfmu's plain binary and the build warns (:class:`LoaderWarning`) with what is lost.
 """
@@ -32,12 +36,19 @@ import tempfile
 import warnings
 from pathlib import Path
 
-__all__ = ["LoaderWarning", "PLATFORM", "WRAPPER_SUFFIX", "binary_entries", "compile_loader", "python_runtime"]
+__all__ = ["LoaderWarning", "PLATFORM", "PLATFORM3", "WRAPPER_SUFFIX", "WRAPPER_SUFFIX3", "binary_entries",
+           "compile_loader", "python_runtime"]
 
 SOURCE = Path(__file__).with_name("loader.c")
+SOURCE3 = Path(__file__).with_name("loader3.c")
+SHARED = Path(__file__).with_name("loader_python.h")
 FASTPATH = Path(__file__).with_name("fastpath.py")
 PLATFORM = "linux64"
 WRAPPER_SUFFIX = ".pythonfmu.so"
+PLATFORM3 = "x86_64-linux"  # FMI 3.0's platform tuple
+WRAPPER_SUFFIX3 = ".pythonfmu3.so"
+# per FMI version: the binaries' folder, the suffix of pythonfmu's binary beside the loader, the loader's source
+_LAYOUT = {2: (PLATFORM, WRAPPER_SUFFIX, SOURCE), 3: (PLATFORM3, WRAPPER_SUFFIX3, SOURCE3)}
 LOST = ("hosts without Python (a C/C++ master, the FMU Compliance Checker, OMSimulator's command line) need "
         "LD_PRELOAD of libpython, PYTHONHOME and PYTHONPATH set by hand; errors are only logged (fmi2OK from "
         "setters, fmi2Discard from refused steps, no message with logging off); and there is no guard after "
@@ -91,15 +102,16 @@ def _compiler():
     return shutil.which("gcc") or shutil.which("cc"), "gcc"
 
 
-def compile_loader():
+def compile_loader(fmi_version=2):
     """The loader binary for this machine's Python (bytes), or None without a usable C compiler (with a
     :class:`LoaderWarning` saying what the FMUs lose). Compiled once per process and configuration."""
     if not sys.platform.startswith("linux"):
         return None
+    source = _LAYOUT[fmi_version][2]
     cc, asked = _compiler()
     runtime = python_runtime()
     header = _config_header(runtime)
-    key = hashlib.sha256(f"{cc}\0{header}".encode() + SOURCE.read_bytes()).hexdigest()
+    key = hashlib.sha256(f"{cc}\0{header}".encode() + source.read_bytes() + SHARED.read_bytes()).hexdigest()
     if key in _compiled:
         return _compiled[key]
     blob = None
@@ -112,7 +124,7 @@ def compile_loader():
             (tmp / "fracimp_loader_config.h").write_text(header)
             out = tmp / "loader.so"
             cmd = [cc, "-O2", "-Wall", "-fPIC", "-shared", "-fvisibility=hidden", "-Wl,-Bsymbolic",
-                   f"-I{tmp}", str(SOURCE), "-o", str(out), "-ldl", "-lpthread"]
+                   f"-I{tmp}", str(source), "-o", str(out), "-ldl", "-lpthread"]
             done = subprocess.run(cmd, capture_output=True, text=True)
             if done.returncode == 0:
                 blob = out.read_bytes()
@@ -127,15 +139,17 @@ def compile_loader():
     return blob
 
 
-def binary_entries(filename, data):
+def binary_entries(filename, data, fmi_version=2):
     """The archive entries for the archive member ``filename`` (contents ``data``) of a pythonfmu FMU:
     pythonfmu's Linux binary ``binaries/linux64/<id>.so`` becomes ``<id>.pythonfmu.so`` next to the
-    loader as ``<id>.so``; every other member (and every member without a compiler) is kept as it is."""
+    loader as ``<id>.so`` (``fmi_version`` 3: pythonfmu3's ``binaries/x86_64-linux/<id>.so`` becomes
+    ``<id>.pythonfmu3.so``); every other member (and every member without a compiler) is kept as it is."""
+    platform, suffix, _ = _LAYOUT[fmi_version]
     parts = filename.split("/")
-    if len(parts) != 3 or parts[:2] != ["binaries", PLATFORM] or not parts[2].endswith(".so") \
-            or parts[2].endswith(WRAPPER_SUFFIX):
+    if len(parts) != 3 or parts[:2] != ["binaries", platform] or not parts[2].endswith(".so") \
+            or parts[2].endswith(suffix):
         return [(filename, data)]
-    loader = compile_loader()
+    loader = compile_loader(fmi_version)
     if loader is None:
         return [(filename, data)]
-    return [(filename[: -len(".so")] + WRAPPER_SUFFIX, data), (filename, loader)]
+    return [(filename[: -len(".so")] + suffix, data), (filename, loader)]
