@@ -1,0 +1,158 @@
+"""The FMI 3.0 pythonfmu FMUs (``fracimp build --fmi-version 3``, variant A, pythonfmu3 0.3.4 behind loader3.c).
+
+Against the FMI 2.0 pythonfmu FMUs (tests/conftest.py ``fmus``): the paper's loops in our master to the bit,
+the same statuses for the same bad calls; their own FMU state round trip; fmpy's FMI 3.0 validation and
+simulate_fmu; ``fracimp check``; a plain C host with no Python (tests/chost3/loop3.c, empty environment)
+running the felt-impedance loop, which gives the library's loop of the cores (control.simulate_loop) to the
+bit; the modelDescription against the FMI 3.0 standalone build's. The FMUs run in child processes.
+"""
+
+import shutil
+import subprocess
+import sys
+import xml.etree.ElementTree as ET
+import zipfile
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from fracimp_fmu import control
+from fracimp_fmu.fmi.build import build_fmus
+from fracimp_fmu.fmi.standalone import build_standalone
+
+ROOT = Path(__file__).resolve().parents[1]
+NAMES = ("FractionalImpedance", "DobPowerAssist", "MotorPlant")
+CC = shutil.which("gcc")
+FMI2_ERROR = FMI3_ERROR = 3  # fmi2Error, fmi3Error
+
+
+@pytest.fixture(scope="module")
+def fmi3(tmp_path_factory):
+    out = tmp_path_factory.mktemp("pythonfmu3")
+    return {p.stem: p for p in build_fmus(out, NAMES, fmi_version=3)}
+
+
+@pytest.fixture(scope="module")
+def fmi2(fmus, tmp_path_factory):
+    out = tmp_path_factory.mktemp("pythonfmu2")
+    for name in NAMES:
+        shutil.copy(fmus[name], out)
+    return out
+
+
+@pytest.fixture(scope="module")
+def side_by_side(case, fmi2, fmi3):
+    return case("case_pythonfmu3.py", {"fmi2": str(fmi2), "fmi3": str(fmi3["MotorPlant"].parent),
+                                       "orchestration": str(ROOT / "orchestration"), "stop_time": 0.3})
+
+
+def test_the_papers_loops_give_the_fmi2_fmus_values_bit_for_bit(side_by_side):
+    loops = side_by_side["loops"]
+    assert set(loops) == {f"{loop} {mix}" for loop in ("impedance_loop", "power_assist") for mix in ("33", "32")}
+    for run, variables in loops.items():
+        assert len(variables) >= 3, run
+        for name, v in variables.items():
+            assert v["range"] > 0, (run, name)  # the loop moves
+            assert v["bitwise"], (run, name)
+
+
+def test_bad_calls_give_the_fmi2_fmus_statuses(side_by_side):
+    bad = side_by_side["bad"]
+    assert bad["3"] == bad["2"]
+    for case, (status, logged) in bad["3"].items():
+        assert (status, logged) == ((0, False) if case == "good_step" else (FMI3_ERROR, True)), case
+
+
+def test_fmu_state_round_trip(side_by_side):
+    state = side_by_side["state"]
+    assert state == {"restored": 0, "same": True, "same_from_bytes": True, "moves": True}
+
+
+def test_fmpy_validates_and_simulates_them(side_by_side):
+    assert side_by_side["validate"] == {name: [] for name in NAMES}
+    assert side_by_side["simulate"]["rows"] == 501
+    assert side_by_side["simulate"]["moves"] > 0
+    assert side_by_side["simulate"]["same_as_fmi2"]
+
+
+def test_fracimp_check_passes_them(fmi3):
+    for name in ("FractionalImpedance", "MotorPlant"):
+        done = subprocess.run([sys.executable, "-m", "fracimp_fmu.cli", "check", str(fmi3[name])],
+                              capture_output=True, text=True, timeout=600)
+        assert done.returncode == 0, done.stdout[-3000:] + done.stderr[-3000:]
+
+
+def _unzipped(fmu, where):
+    folder = where / fmu.stem
+    with zipfile.ZipFile(fmu) as z:
+        z.extractall(folder)
+        token = ET.fromstring(z.read("modelDescription.xml")).get("instantiationToken")
+    return folder, token
+
+
+@pytest.mark.skipif(CC is None, reason="needs gcc")
+def test_a_c_host_without_python_runs_the_loop_and_gets_the_statuses(fmi3, tmp_path):
+    import fmpy
+
+    host = tmp_path / "loop3"
+    subprocess.run([CC, "-O2", "-Wall", "-Werror", f"-I{Path(fmpy.__file__).parent / 'c-code'}",
+                    str(ROOT / "tests" / "chost3" / "loop3.c"), "-o", str(host), "-ldl", "-lm"], check=True)
+    ctrl, ctrl_token = _unzipped(fmi3["FractionalImpedance"], tmp_path)
+    plant, plant_token = _unzipped(fmi3["MotorPlant"], tmp_path)
+    n, every, f_h = 2000, 5, 0.7
+    done = subprocess.run([str(host), str(ctrl), ctrl_token, str(plant), plant_token, str(n), str(every), str(f_h)],
+                          capture_output=True, text=True, timeout=300, env={})
+    assert done.returncode == 0 and done.stdout.endswith("DONE\n"), done.stderr[-3000:]
+    rows = np.array([[float(v) for v in line.split()[1:]] for line in done.stdout.splitlines()
+                     if line.startswith("ROW ")])
+    want = control.simulate_loop(control.FractionalImpedance(), control.MotorPlant(), lambda t: f_h, n * 1e-4,
+                                 h_plant=1e-4, h_ctrl=every * 1e-4)
+    assert np.ptp(want.x) > 0 and np.ptp(want.F_m) > 0
+    assert np.array_equal(rows, np.column_stack([want.x, want.v, want.F_m]))
+    bad = dict(line.split()[1:3] for line in done.stdout.splitlines() if line.startswith("BAD "))
+    assert bad.pop("usable_after_reset") == "0"
+    assert bad == {case: str(FMI3_ERROR) for case in ("null_values", "null_vrs", "unknown_vr", "n_values", "nan_input",
+                                                      "step_after_nan", "out_of_range_parameter", "null_step_results")}
+    assert all(line.endswith(" 1") for line in done.stdout.splitlines() if line.startswith("BAD null"))
+
+
+def test_model_description_declares_what_the_standalone_a_build_does(fmi3, tmp_path):
+    """Same variables, value references, types, causalities, variabilities, units, start values and
+    capability flags as the FMI 3.0 standalone build without clocks; where they differ (the standalone
+    FMU's parameters baked into its filters are constants; its ranges of the settable ones are what the C
+    checks) is listed, not hidden."""
+    standalone = {p.stem: p for p in build_standalone(tmp_path, NAMES, fmi_version=3)}
+
+    def description(fmu):
+        with zipfile.ZipFile(fmu) as z:
+            return ET.fromstring(z.read("modelDescription.xml"))
+
+    for name in NAMES:
+        ours, theirs = description(fmi3[name]), description(standalone[name])
+        assert ours.get("fmiVersion") == theirs.get("fmiVersion") == "3.0"
+        cs, cs_theirs = ours.find("CoSimulation").attrib, theirs.find("CoSimulation").attrib
+        assert {k: v for k, v in cs.items() if k != "fixedInternalStepSize"} == \
+               {k: v for k, v in cs_theirs.items() if k != "fixedInternalStepSize"}
+        assert "fixedInternalStepSize" not in cs  # T_in and rate_ratio are settable here
+        mine = {v.get("name"): v for v in ours.find("ModelVariables")}
+        other = {v.get("name"): v for v in theirs.find("ModelVariables")}
+        assert list(mine) == list(other)
+        for var, v in mine.items():
+            w = other[var]
+            assert (v.tag, v.get("valueReference"), v.get("unit"), v.get("start")) == \
+                   (w.tag, w.get("valueReference"), w.get("unit"), w.get("start")), (name, var)
+            if w.get("variability") == "constant":  # baked into the standalone build's filters
+                assert (v.get("causality"), v.get("variability")) == ("parameter", "fixed"), (name, var)
+            else:
+                assert (v.get("causality"), v.get("variability")) == (w.get("causality"), w.get("variability"))
+        assert [(o.tag, o.get("valueReference")) for o in ours.find("ModelStructure")] == \
+               [(o.tag, o.get("valueReference")) for o in theirs.find("ModelStructure")]
+        assert ours.find("Annotations/Annotation[@type='fracimp-fmu']/Build").get("kind") == "pythonfmu3"
+
+
+def test_without_a_c_compiler_the_build_refuses(tmp_path, monkeypatch):
+    monkeypatch.setenv("CC", str(tmp_path / "no-such-cc"))
+    with pytest.warns(UserWarning, match="no C compiler"), pytest.raises(RuntimeError, match="C compiler"):
+        build_fmus(tmp_path, ["MotorPlant"], fmi_version=3)
+    assert not [p for p in tmp_path.iterdir() if p.suffix == ".fmu"]
