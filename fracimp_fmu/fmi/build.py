@@ -183,19 +183,26 @@ def _rewrite_archive(raw, dest, slave, guid, vendor, package, coefficients, star
                 data = complete_model_description(data, slave, guid, vendor)
             for name, blob in binary_entries(item.filename, data):  # the native loader (.loader)
                 dst.writestr(name, blob)
-        runtime = f"resources/{package}/_pythonfmu/"
-        dst.writestr(runtime + "__init__.py",
-                     '"""The runtime part of pythonfmu (MIT licence), bundled so that this FMU shares no '
-                     'module."""\n')
-        for f in pythonfmu_runtime_files():
-            dst.write(f, runtime + f.name)
-        licence = _pythonfmu_licence("pythonfmu")
-        if licence:
-            dst.writestr(runtime + "LICENSE", licence)
-        if coefficients is not None:
-            dst.writestr(f"resources/{package}.coefficients.json",
-                         json.dumps({"parameters": starts or "defaults", "filters": json.loads(coefficients)},
-                                    indent=1))
+        write_resources(dst, package, "pythonfmu", pythonfmu_runtime_files(), coefficients, starts)
+
+
+def write_resources(dst, package, distribution, runtime_files, coefficients, starts):
+    """Into the archive ``dst``: the runtime part of pythonfmu (``distribution``: its ``runtime_files``, its
+    licence, an ``__init__`` of our own) as ``resources/<package>/_<distribution>/`` (moved inside the bundle,
+    so that no FMU provides or uses a process-wide module), and the filter coefficients the start values use
+    (``coefficients``: JSON text or None; ``starts``: the baked start values)."""
+    runtime = f"resources/{package}/_{distribution}/"
+    dst.writestr(runtime + "__init__.py",
+                 f'"""The runtime part of {distribution} (MIT licence), bundled so that this FMU shares no '
+                 f'module."""\n')
+    for f in runtime_files:
+        dst.write(f, runtime + f.name)
+    licence = _pythonfmu_licence(distribution)
+    if licence:
+        dst.writestr(runtime + "LICENSE", licence)
+    if coefficients is not None:
+        dst.writestr(f"resources/{package}.coefficients.json",
+                     json.dumps({"parameters": starts or "defaults", "filters": json.loads(coefficients)}, indent=1))
 
 
 def _pythonfmu_licence(distribution):

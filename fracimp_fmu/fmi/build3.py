@@ -28,11 +28,11 @@ from pathlib import Path
 
 from .. import __version__
 from .build import (DEFAULT_OUT, RuntimeImportWarning, _baked_fits, _baked_script, _default_core,
-                    _isolated_imports, _pythonfmu_licence, load_slave_class)
+                    _isolated_imports, load_slave_class, write_resources)
 from .bundle import PACKAGE, make_bundle
 from .loader import PLATFORM3, binary_entries, compile_loader
 from .model_description3 import complete_model_description3
-from .slave import filters_json
+from .adapter import filters_json
 
 __all__ = ["build_fmu3", "entry_script3", "pythonfmu3_runtime_files"]
 
@@ -134,16 +134,4 @@ def _rewrite_archive3(raw, dest, slave, token, vendor, package, coefficients, st
                 data = complete_model_description3(data, slave, token, vendor)
             for entry, blob in binary_entries(name, data, fmi_version=3):
                 dst.writestr(entry, blob)
-        runtime = f"resources/{package}/_pythonfmu3/"
-        dst.writestr(runtime + "__init__.py",
-                     '"""The runtime part of pythonfmu3 (MIT licence), bundled so that this FMU shares no '
-                     'module."""\n')
-        for f in pythonfmu3_runtime_files():
-            dst.write(f, runtime + f.name)
-        licence = _pythonfmu_licence("pythonfmu3")
-        if licence:
-            dst.writestr(runtime + "LICENSE", licence)
-        if coefficients is not None:
-            dst.writestr(f"resources/{package}.coefficients.json",
-                         json.dumps({"parameters": starts or "defaults", "filters": json.loads(coefficients)},
-                                    indent=1))
+        write_resources(dst, package, "pythonfmu3", pythonfmu3_runtime_files(), coefficients, starts)

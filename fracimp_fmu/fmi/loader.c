@@ -157,6 +157,16 @@ static struct {
 
 /* ---- messages ---- */
 
+/* Copy src into dst (size n) with every '%' doubled: hosts use messages as printf formats. */
+static void percent_safe(char *dst, size_t n, const char *src) {
+    size_t j = 0;
+    for (size_t i = 0; src[i] && j + 2 < n; i++) {
+        if (src[i] == '%') dst[j++] = '%';
+        dst[j++] = src[i];
+    }
+    dst[j] = '\0';
+}
+
 static void log_to(const fmi2CallbackFunctions *f, const char *instance, fmi2Status status, const char *message) {
     char safe[sizeof g_error * 2];
     percent_safe(safe, sizeof safe, message);
@@ -194,9 +204,7 @@ typedef struct {
     uint32_t magic;
     int fatal;
     int error_logged;                    /* the FMU logged an error during the current call */
-    int logging_on;                      /* the host's debug logging, and its categories (none: all) */
-    size_t n_categories;
-    char **categories;
+    Logging logging;                     /* the host's debug logging and categories */
     fmi2Component inner;
     const fmi2CallbackFunctions *callbacks; /* the host's */
     fmi2CallbackFunctions own;           /* what pythonfmu gets: our logger, environment = this record */
@@ -213,23 +221,8 @@ typedef struct {
     } io;
     int terminated;                      /* the FMU ended itself (fmi2Discard without an error): fmi2Terminated */
     double last_successful_time;         /* fmi2LastSuccessfulTime (pythonfmu's record is stale on the fast path) */
-    fmi2FMUstate *states;                /* the FMU states this instance handed out and has not freed */
-    size_t n_states, cap_states;
+    States states;                       /* the FMU states it handed out and has not freed */
 } Instance;
-
-static void free_categories(Instance *in) {
-    for (size_t i = 0; i < in->n_categories; i++) free(in->categories[i]);
-    free(in->categories);
-    in->categories = NULL;
-    in->n_categories = 0;
-}
-
-static int category_chosen(const Instance *in, const char *category) {
-    if (!in->n_categories) return 1;
-    for (size_t i = 0; i < in->n_categories; i++)
-        if (category && strcmp(in->categories[i], category) == 0) return 1;
-    return 0;
-}
 
 /* pythonfmu's logger calls (messages are plain text used as a format, as pythonfmu passes them). */
 static void own_logger(fmi2ComponentEnvironment env, fmi2String instance, fmi2Status status, fmi2String category,
@@ -238,7 +231,7 @@ static void own_logger(fmi2ComponentEnvironment env, fmi2String instance, fmi2St
     if (status >= fmi2Error) in->error_logged = 1;
     const fmi2CallbackFunctions *f = in->callbacks;
     if (!f || !f->logger) return;
-    if (status >= fmi2Warning || (in->logging_on && category_chosen(in, category)))
+    if (status >= fmi2Warning || logging_wanted(&in->logging, category))
         f->logger(f->componentEnvironment, instance, status, category, message);
 }
 
@@ -682,27 +675,8 @@ ARRAY_CALL(fmi2SetString, const fmi2String, 1)
 
 /* ---- FMU states: each instance keeps the states it handed out; any other pointer is refused ---- */
 
-static size_t state_index(const Instance *in, fmi2FMUstate s) { /* n_states if s is not one */
-    size_t i = 0;
-    while (i < in->n_states && in->states[i] != s) i++;
-    return s ? i : in->n_states;
-}
-
-static int state_add(Instance *in, fmi2FMUstate s) {
-    if (in->n_states == in->cap_states) {
-        size_t cap = in->cap_states ? 2 * in->cap_states : 8;
-        fmi2FMUstate *grown = realloc(in->states, cap * sizeof *grown);
-        if (!grown) return 0;
-        in->states = grown;
-        in->cap_states = cap;
-    }
-    in->states[in->n_states++] = s;
-    return 1;
-}
-
 static void state_drop(Instance *in, size_t i) {
-    fmi2FMUstate s = in->states[i];
-    in->states[i] = in->states[--in->n_states];
+    fmi2FMUstate s = states_remove(&in->states, i);
     W.fmi2FreeFMUstate(in->inner, &s);
 }
 
@@ -741,22 +715,22 @@ static int state_invalid(Instance *in, fmi2FMUstate s, const char *call) {
 EXPORT fmi2Status fmi2GetFMUstate(fmi2Component c, fmi2FMUstate *s) {
     STATE_CALL_BEGIN(fmi2GetFMUstate)
     if (!s) return null_pointer(in, "fmi2GetFMUstate", "the FMUstate pointer");
-    if (*s && state_index(in, *s) == in->n_states) return not_a_state(in, "fmi2GetFMUstate (*FMUstate on entry)", *s);
+    if (*s && states_find(&in->states, *s) == in->states.n) return not_a_state(in, "fmi2GetFMUstate (*FMUstate on entry)", *s);
     fmi2FMUstate fresh = NULL;
     fmi2Status status = settle(in, W.fmi2GetFMUstate(in->inner, &fresh));
-    if (fresh && status <= fmi2Warning && !state_add(in, fresh)) status = fmi2Error;
+    if (fresh && status <= fmi2Warning && !states_add(&in->states, fresh)) status = fmi2Error;
     if (status > fmi2Warning) {
         if (fresh && !in->fatal) W.fmi2FreeFMUstate(in->inner, &fresh);
         return status;
     }
-    if (*s) state_drop(in, state_index(in, *s)); /* overwritten, as the standard says */
+    if (*s) state_drop(in, states_find(&in->states, *s)); /* overwritten, as the standard says */
     *s = fresh;
     return status;
 }
 
 EXPORT fmi2Status fmi2SetFMUstate(fmi2Component c, fmi2FMUstate s) {
     STATE_CALL_BEGIN(fmi2SetFMUstate)
-    if (state_index(in, s) == in->n_states) return not_a_state(in, "fmi2SetFMUstate", s);
+    if (states_find(&in->states, s) == in->states.n) return not_a_state(in, "fmi2SetFMUstate", s);
     fmi2Status status = W.fmi2SetFMUstate(in->inner, s);
     io_after(in);
     return settle(in, status);
@@ -766,8 +740,8 @@ EXPORT fmi2Status fmi2FreeFMUstate(fmi2Component c, fmi2FMUstate *s) {
     STATE_CALL_BEGIN(fmi2FreeFMUstate)
     if (!s) return null_pointer(in, "fmi2FreeFMUstate", "the FMUstate pointer");
     if (!*s) return fmi2OK; /* the standard: a NULL state is ignored */
-    size_t i = state_index(in, *s);
-    if (i == in->n_states) return not_a_state(in, "fmi2FreeFMUstate", *s);
+    size_t i = states_find(&in->states, *s);
+    if (i == in->states.n) return not_a_state(in, "fmi2FreeFMUstate", *s);
     state_drop(in, i);
     *s = NULL;
     return fmi2OK;
@@ -775,14 +749,14 @@ EXPORT fmi2Status fmi2FreeFMUstate(fmi2Component c, fmi2FMUstate *s) {
 
 EXPORT fmi2Status fmi2SerializedFMUstateSize(fmi2Component c, fmi2FMUstate s, size_t *size) {
     STATE_CALL_BEGIN(fmi2SerializedFMUstateSize)
-    if (state_index(in, s) == in->n_states) return not_a_state(in, "fmi2SerializedFMUstateSize", s);
+    if (states_find(&in->states, s) == in->states.n) return not_a_state(in, "fmi2SerializedFMUstateSize", s);
     if (!size) return null_pointer(in, "fmi2SerializedFMUstateSize", "the size pointer");
     return settle(in, W.fmi2SerializedFMUstateSize(in->inner, s, size));
 }
 
 EXPORT fmi2Status fmi2SerializeFMUstate(fmi2Component c, fmi2FMUstate s, fmi2Byte b[], size_t size) {
     STATE_CALL_BEGIN(fmi2SerializeFMUstate)
-    if (state_index(in, s) == in->n_states) return not_a_state(in, "fmi2SerializeFMUstate", s);
+    if (states_find(&in->states, s) == in->states.n) return not_a_state(in, "fmi2SerializeFMUstate", s);
     if (!b) return null_pointer(in, "fmi2SerializeFMUstate", "the byte buffer");
     size_t needed = 0;
     fmi2Status status = settle(in, W.fmi2SerializedFMUstateSize(in->inner, s, &needed));
@@ -810,7 +784,7 @@ EXPORT fmi2Status fmi2DeSerializeFMUstate(fmi2Component c, const fmi2Byte b[], s
     fmi2Status status = settle(in, W.fmi2DeSerializeFMUstate(in->inner, b ? b : none, size, &fresh));
     if (status <= fmi2Warning && (!fresh || state_invalid(in, fresh, "fmi2DeSerializeFMUstate")))
         status = fmi2Error;
-    if (status <= fmi2Warning && !state_add(in, fresh)) status = fmi2Error;
+    if (status <= fmi2Warning && !states_add(&in->states, fresh)) status = fmi2Error;
     if (status > fmi2Warning) {
         if (fresh && !in->fatal) W.fmi2FreeFMUstate(in->inner, &fresh);
         return status;
@@ -823,14 +797,7 @@ EXPORT fmi2Status fmi2DeSerializeFMUstate(fmi2Component c, const fmi2Byte b[], s
 EXPORT fmi2Status fmi2SetDebugLogging(fmi2Component c, fmi2Boolean on, size_t n, const fmi2String cat[]) {
     Instance *in = usable(c, "fmi2SetDebugLogging");
     if (!in) return fmi2Error;
-    free_categories(in);
-    in->logging_on = on != 0;
-    if (on && n && cat) {
-        in->categories = calloc(n, sizeof *in->categories);
-        if (!in->categories) return fmi2Error;
-        for (size_t i = 0; i < n; i++) in->categories[i] = strdup(cat[i] ? cat[i] : "");
-        in->n_categories = n;
-    }
+    if (!logging_set(&in->logging, on, n, cat)) return fmi2Error;
     return fmi2OK;
 }
 
@@ -930,7 +897,7 @@ EXPORT fmi2Component fmi2Instantiate(fmi2String name, fmi2Type type, fmi2String 
     Instance *in = calloc(1, sizeof *in);
     if (!in) return NULL;
     in->callbacks = callbacks;
-    in->logging_on = loggingOn != 0;
+    in->logging.on = loggingOn != 0;
     in->last_successful_time = NAN; /* pythonfmu's record before any step */
     if (callbacks) in->own = *callbacks;
     in->own.logger = own_logger;
@@ -944,11 +911,7 @@ EXPORT fmi2Component fmi2Instantiate(fmi2String name, fmi2Type type, fmi2String 
     if (!in->inner) {
         if (g_started_python) {
             char message[3 * PATH_MAX];
-            snprintf(message, sizeof message, "the Python runtime the FMU started: library %s, home %s, extra "
-                     "sys.path %s (override with FRACIMP_PYTHON_LIBRARY, FRACIMP_PYTHON_HOME, FRACIMP_PYTHON_PATH)",
-                     env_or("FRACIMP_PYTHON_LIBRARY", FRACIMP_PYTHON_LIBRARY),
-                     env_or("FRACIMP_PYTHON_HOME", env_or("PYTHONHOME", FRACIMP_PYTHON_HOME)),
-                     env_or("FRACIMP_PYTHON_PATH", FRACIMP_PYTHON_PATH));
+            runtime_message(message, sizeof message);
             log_to(callbacks, name, fmi2Fatal, message);
         }
         free(in);
@@ -969,7 +932,7 @@ EXPORT void fmi2FreeInstance(fmi2Component c) {
             release_fast(in);
             P.GILStateRelease(gil);
         }
-        while (in->n_states) state_drop(in, in->n_states - 1);
+        while (in->states.n) state_drop(in, in->states.n - 1);
         W.fmi2FreeInstance(in->inner);
     } else { /* pythonfmu's record (and the fast path's objects) are left alone on purpose: its Python objects
               * were released already */
@@ -977,8 +940,8 @@ EXPORT void fmi2FreeInstance(fmi2Component c) {
                "is left to the process (freeing it would release its Python objects a second time)");
     }
     in->magic = 0;
-    free(in->states);
-    free_categories(in);
+    free(in->states.items);
+    logging_clear(&in->logging);
     free(in->name);
     free(in);
 }

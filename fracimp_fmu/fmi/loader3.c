@@ -137,16 +137,13 @@ typedef struct {
     uint32_t magic;
     int fatal;
     int error_logged;                    /* the FMU logged an error during the current call */
-    int logging_on;                      /* the host's debug logging, and its categories (none: all) */
-    size_t n_categories;
-    char **categories;
+    Logging logging;                     /* the host's debug logging and categories */
     fmi3Instance inner;
     fmi3InstanceEnvironment environment; /* the host's */
     fmi3LogMessageCallback log;          /* the host's (NULL: stderr) */
     char *name;
     PyObject *setup;                     /* the slave's setup_experiment (a new reference) */
-    fmi3FMUState *states;                /* the FMU states this instance handed out and has not freed */
-    size_t n_states, cap_states;
+    States states;                       /* the FMU states it handed out and has not freed */
 } Instance;
 
 static void log_to(fmi3LogMessageCallback log, fmi3InstanceEnvironment env, const char *instance, fmi3Status status,
@@ -169,25 +166,11 @@ static fmi3Status refuse(Instance *in, const char *format, ...) {
     return fmi3Error;
 }
 
-static void free_categories(Instance *in) {
-    for (size_t i = 0; i < in->n_categories; i++) free(in->categories[i]);
-    free(in->categories);
-    in->categories = NULL;
-    in->n_categories = 0;
-}
-
-static int category_chosen(const Instance *in, const char *category) {
-    if (!in->n_categories) return 1;
-    for (size_t i = 0; i < in->n_categories; i++)
-        if (category && strcmp(in->categories[i], category) == 0) return 1;
-    return 0;
-}
-
 /* pythonfmu3's logger calls (environment = the loader's record). */
 static void own_logger(fmi3InstanceEnvironment env, fmi3Status status, fmi3String category, fmi3String message) {
     Instance *in = env;
     if (status >= fmi3Error) in->error_logged = 1;
-    if (status >= fmi3Warning || (in->logging_on && category_chosen(in, category)))
+    if (status >= fmi3Warning || logging_wanted(&in->logging, category))
         log_to(in->log, in->environment, in->name, status, message ? message : "");
 }
 
@@ -403,27 +386,8 @@ EXPORT fmi3Status fmi3DoStep(fmi3Instance c, fmi3Float64 t, fmi3Float64 h, fmi3B
 
 /* ---- FMU states: each instance keeps the states it handed out; any other pointer is refused ---- */
 
-static size_t state_index(const Instance *in, fmi3FMUState s) { /* n_states if s is not one */
-    size_t i = 0;
-    while (i < in->n_states && in->states[i] != s) i++;
-    return s ? i : in->n_states;
-}
-
-static int state_add(Instance *in, fmi3FMUState s) {
-    if (in->n_states == in->cap_states) {
-        size_t cap = in->cap_states ? 2 * in->cap_states : 8;
-        fmi3FMUState *grown = realloc(in->states, cap * sizeof *grown);
-        if (!grown) return 0;
-        in->states = grown;
-        in->cap_states = cap;
-    }
-    in->states[in->n_states++] = s;
-    return 1;
-}
-
 static void state_drop(Instance *in, size_t i) {
-    fmi3FMUState s = in->states[i];
-    in->states[i] = in->states[--in->n_states];
+    fmi3FMUState s = states_remove(&in->states, i);
     W.fmi3FreeFMUState(in->inner, &s);
 }
 
@@ -451,15 +415,15 @@ EXPORT fmi3Status fmi3GetFMUState(fmi3Instance c, fmi3FMUState *s) {
     Instance *in = usable(c, "fmi3GetFMUState");
     if (!in) return fmi3Error;
     if (!s) return null_pointer(in, "fmi3GetFMUState", "the FMUState pointer");
-    if (*s && state_index(in, *s) == in->n_states) return not_a_state(in, "fmi3GetFMUState (*FMUState on entry)", *s);
+    if (*s && states_find(&in->states, *s) == in->states.n) return not_a_state(in, "fmi3GetFMUState (*FMUState on entry)", *s);
     fmi3FMUState fresh = NULL;
     fmi3Status status = settle(in, W.fmi3GetFMUState(in->inner, &fresh));
-    if (fresh && status <= fmi3Warning && !state_add(in, fresh)) status = fmi3Error;
+    if (fresh && status <= fmi3Warning && !states_add(&in->states, fresh)) status = fmi3Error;
     if (status > fmi3Warning) {
         if (fresh && !in->fatal) W.fmi3FreeFMUState(in->inner, &fresh);
         return status;
     }
-    if (*s) state_drop(in, state_index(in, *s)); /* overwritten, as the standard says */
+    if (*s) state_drop(in, states_find(&in->states, *s)); /* overwritten, as the standard says */
     *s = fresh;
     return status;
 }
@@ -467,7 +431,7 @@ EXPORT fmi3Status fmi3GetFMUState(fmi3Instance c, fmi3FMUState *s) {
 EXPORT fmi3Status fmi3SetFMUState(fmi3Instance c, fmi3FMUState s) {
     Instance *in = usable(c, "fmi3SetFMUState");
     if (!in) return fmi3Error;
-    if (state_index(in, s) == in->n_states) return not_a_state(in, "fmi3SetFMUState", s);
+    if (states_find(&in->states, s) == in->states.n) return not_a_state(in, "fmi3SetFMUState", s);
     return settle(in, W.fmi3SetFMUState(in->inner, s));
 }
 
@@ -476,8 +440,8 @@ EXPORT fmi3Status fmi3FreeFMUState(fmi3Instance c, fmi3FMUState *s) {
     if (!in) return fmi3Error;
     if (!s) return null_pointer(in, "fmi3FreeFMUState", "the FMUState pointer");
     if (!*s) return fmi3OK; /* the standard: a NULL state is ignored */
-    size_t i = state_index(in, *s);
-    if (i == in->n_states) return not_a_state(in, "fmi3FreeFMUState", *s);
+    size_t i = states_find(&in->states, *s);
+    if (i == in->states.n) return not_a_state(in, "fmi3FreeFMUState", *s);
     state_drop(in, i);
     *s = NULL;
     return fmi3OK;
@@ -486,7 +450,7 @@ EXPORT fmi3Status fmi3FreeFMUState(fmi3Instance c, fmi3FMUState *s) {
 EXPORT fmi3Status fmi3SerializedFMUStateSize(fmi3Instance c, fmi3FMUState s, size_t *size) {
     Instance *in = usable(c, "fmi3SerializedFMUStateSize");
     if (!in) return fmi3Error;
-    if (state_index(in, s) == in->n_states) return not_a_state(in, "fmi3SerializedFMUStateSize", s);
+    if (states_find(&in->states, s) == in->states.n) return not_a_state(in, "fmi3SerializedFMUStateSize", s);
     if (!size) return null_pointer(in, "fmi3SerializedFMUStateSize", "the size pointer");
     return settle(in, W.fmi3SerializedFMUStateSize(in->inner, s, size));
 }
@@ -494,7 +458,7 @@ EXPORT fmi3Status fmi3SerializedFMUStateSize(fmi3Instance c, fmi3FMUState s, siz
 EXPORT fmi3Status fmi3SerializeFMUState(fmi3Instance c, fmi3FMUState s, fmi3Byte b[], size_t size) {
     Instance *in = usable(c, "fmi3SerializeFMUState");
     if (!in) return fmi3Error;
-    if (state_index(in, s) == in->n_states) return not_a_state(in, "fmi3SerializeFMUState", s);
+    if (states_find(&in->states, s) == in->states.n) return not_a_state(in, "fmi3SerializeFMUState", s);
     if (!b) return null_pointer(in, "fmi3SerializeFMUState", "the byte buffer");
     size_t needed = 0;
     fmi3Status status = settle(in, W.fmi3SerializedFMUStateSize(in->inner, s, &needed));
@@ -515,7 +479,7 @@ EXPORT fmi3Status fmi3DeserializeFMUState(fmi3Instance c, const fmi3Byte b[], si
     static const fmi3Byte none[1];
     fmi3Status status = settle(in, W.fmi3DeserializeFMUState(in->inner, b ? b : none, size, &fresh));
     if (status <= fmi3Warning && (!fresh || state_invalid(in, fresh))) status = fmi3Error;
-    if (status <= fmi3Warning && !state_add(in, fresh)) status = fmi3Error;
+    if (status <= fmi3Warning && !states_add(&in->states, fresh)) status = fmi3Error;
     if (status > fmi3Warning) {
         if (fresh && !in->fatal) W.fmi3FreeFMUState(in->inner, &fresh);
         return status;
@@ -531,14 +495,7 @@ EXPORT fmi3Status fmi3SetDebugLogging(fmi3Instance c, fmi3Boolean on, size_t n, 
     Instance *in = usable(c, "fmi3SetDebugLogging");
     if (!in) return fmi3Error;
     if (n && !cat) return null_pointer(in, "fmi3SetDebugLogging", "the category array (nCategories > 0)");
-    free_categories(in);
-    in->logging_on = on;
-    if (on && n) {
-        in->categories = calloc(n, sizeof *in->categories);
-        if (!in->categories) return fmi3Error;
-        for (size_t i = 0; i < n; i++) in->categories[i] = strdup(cat[i] ? cat[i] : "");
-        in->n_categories = n;
-    }
+    if (!logging_set(&in->logging, on, n, cat)) return fmi3Error;
     return fmi3OK;
 }
 
@@ -637,7 +594,7 @@ EXPORT fmi3Instance fmi3InstantiateCoSimulation(fmi3String name, fmi3String toke
     }
     in->log = log;
     in->environment = env;
-    in->logging_on = loggingOn;
+    in->logging.on = loggingOn;
     in->name = own_name;
     thread_state();
     int gil = P.GILStateEnsure();
@@ -655,11 +612,7 @@ EXPORT fmi3Instance fmi3InstantiateCoSimulation(fmi3String name, fmi3String toke
     if (!in->inner) {
         if (g_started_python) {
             char message[3 * PATH_MAX];
-            snprintf(message, sizeof message, "the Python runtime the FMU started: library %s, home %s, extra "
-                     "sys.path %s (override with FRACIMP_PYTHON_LIBRARY, FRACIMP_PYTHON_HOME, FRACIMP_PYTHON_PATH)",
-                     env_or("FRACIMP_PYTHON_LIBRARY", FRACIMP_PYTHON_LIBRARY),
-                     env_or("FRACIMP_PYTHON_HOME", env_or("PYTHONHOME", FRACIMP_PYTHON_HOME)),
-                     env_or("FRACIMP_PYTHON_PATH", FRACIMP_PYTHON_PATH));
+            runtime_message(message, sizeof message);
             log_to(log, env, name, fmi3Fatal, message);
         }
         free(in->name);
@@ -697,15 +650,15 @@ EXPORT void fmi3FreeInstance(fmi3Instance c) {
         int gil = P.GILStateEnsure();
         P.DecRef(in->setup);
         P.GILStateRelease(gil);
-        while (in->n_states) state_drop(in, in->n_states - 1);
+        while (in->states.n) state_drop(in, in->states.n - 1);
         W.fmi3FreeInstance(in->inner);
     } else { /* pythonfmu3's record is left alone on purpose: its Python objects were released already */
         log_to(in->log, in->environment, in->name, fmi3Warning, "fmi3FreeInstance after fmi3Fatal: the instance's "
                "memory is left to the process (freeing it would release its Python objects a second time)");
     }
     in->magic = 0;
-    free(in->states);
-    free_categories(in);
+    free(in->states.items);
+    logging_clear(&in->logging);
     free(in->name);
     free(in);
 }

@@ -8,7 +8,8 @@
  * - one Python thread state per host thread (thread_state), deleted when the thread ends;
  * - the claims of fastpath.py (claim_begin; the including loader takes the claim), which find the slave
  *   object pythonfmu built for an instance;
- * - messages with '%' doubled (percent_safe), the FMU's token from <resources>/<bundle>/GUID (bundle_guid).
+ * - the FMU's token from <resources>/<bundle>/GUID (bundle_guid);
+ * - what each instance keeps: the host's choice of logging (Logging), the FMU states it handed out (States).
  *
  * Python's C API is reached through dlsym: no Python headers, nothing linked but libdl/libpthread.
  */
@@ -94,16 +95,6 @@ static char g_self[PATH_MAX];        /* this library's absolute path */
 static char g_error[2 * PATH_MAX + 512];
 
 /* ---- messages ---- */
-
-/* Copy src into dst (size n) with every '%' doubled: hosts use messages as printf formats. */
-static void percent_safe(char *dst, size_t n, const char *src) {
-    size_t j = 0;
-    for (size_t i = 0; src[i] && j + 2 < n; i++) {
-        if (src[i] == '%') dst[j++] = '%';
-        dst[j++] = src[i];
-    }
-    dst[j] = '\0';
-}
 
 static void set_error(const char *what, const char *detail) {
     snprintf(g_error, sizeof g_error, "%s%s%s", what, detail ? ": " : "", detail ? detail : "");
@@ -376,6 +367,79 @@ static void bundle_guid(const char *resources, const char *attribute, char *guid
     }
     if (dir) closedir(dir);
     if (!*guid) model_description_guid(resources, attribute, guid, n);
+}
+
+/* ---- what each instance keeps: the host's choice of logging, the FMU states it handed out ---- */
+
+typedef struct {
+    int on;        /* the host's debug logging */
+    size_t n;      /* and its categories (none: all) */
+    char **names;
+} Logging;
+
+static void logging_clear(Logging *g) {
+    for (size_t i = 0; i < g->n; i++) free(g->names[i]);
+    free(g->names);
+    g->names = NULL;
+    g->n = 0;
+}
+
+/* The host's choice (SetDebugLogging); 0 if out of memory. */
+static int logging_set(Logging *g, int on, size_t n, const char *const names[]) {
+    logging_clear(g);
+    g->on = on != 0;
+    if (!on || !n || !names) return 1;
+    if (!(g->names = calloc(n, sizeof *g->names))) return 0;
+    for (size_t i = 0; i < n; i++) g->names[i] = strdup(names[i] ? names[i] : "");
+    g->n = n;
+    return 1;
+}
+
+/* A message below a warning reaches the host only if it logs and chose the category (or none). */
+static int logging_wanted(const Logging *g, const char *category) {
+    if (!g->on) return 0;
+    if (!g->n) return 1;
+    for (size_t i = 0; i < g->n; i++)
+        if (category && strcmp(g->names[i], category) == 0) return 1;
+    return 0;
+}
+
+typedef struct {
+    void **items;
+    size_t n, cap;
+} States;
+
+static size_t states_find(const States *s, const void *p) { /* s->n if p is NULL or not one of them */
+    size_t i = 0;
+    while (i < s->n && s->items[i] != p) i++;
+    return p ? i : s->n;
+}
+
+static int states_add(States *s, void *p) { /* 0 if out of memory */
+    if (s->n == s->cap) {
+        size_t cap = s->cap ? 2 * s->cap : 8;
+        void **grown = realloc(s->items, cap * sizeof *grown);
+        if (!grown) return 0;
+        s->items = grown;
+        s->cap = cap;
+    }
+    s->items[s->n++] = p;
+    return 1;
+}
+
+static void *states_remove(States *s, size_t i) {
+    void *p = s->items[i];
+    s->items[i] = s->items[--s->n];
+    return p;
+}
+
+/* What a failed instantiation in a host without Python reports: the runtime the loader started. */
+static void runtime_message(char *message, size_t n) {
+    snprintf(message, n, "the Python runtime the FMU started: library %s, home %s, extra sys.path %s (override with "
+             "FRACIMP_PYTHON_LIBRARY, FRACIMP_PYTHON_HOME, FRACIMP_PYTHON_PATH)",
+             env_or("FRACIMP_PYTHON_LIBRARY", FRACIMP_PYTHON_LIBRARY),
+             env_or("FRACIMP_PYTHON_HOME", env_or("PYTHONHOME", FRACIMP_PYTHON_HOME)),
+             env_or("FRACIMP_PYTHON_PATH", FRACIMP_PYTHON_PATH));
 }
 
 #endif

@@ -21,7 +21,8 @@ import xml.etree.ElementTree as ET
 
 from .. import __version__
 
-__all__ = ["CAPABILITIES", "base_unit", "complete_model_description", "model_structure", "unit_definitions"]
+__all__ = ["CAPABILITIES", "base_unit", "complete_model_description", "model_structure", "typed_attributes",
+           "unit_definitions", "units_logs_experiment"]
 
 CAPABILITIES = {
     "needsExecutionTool": "false",
@@ -134,6 +135,32 @@ def model_structure(root, specs, slave, parameters=None):
             ET.SubElement(node, "Unknown", {"index": str(i), "dependencies": deps})
 
 
+def units_logs_experiment(root, specs, slave, old):
+    """Append ``UnitDefinitions``, pythonfmu's ``LogCategories`` (of its modelDescription ``old``) and the
+    ``DefaultExperiment`` (the slave's stop time, its default step)."""
+    unit_definitions(root, specs)
+    logs = old.find("LogCategories")
+    if logs is not None:
+        root.append(logs)
+    ET.SubElement(root, "DefaultExperiment", {"startTime": "0.0", "stopTime": repr(float(slave.stop_time)),
+                                              "stepSize": repr(slave.default_step())})
+
+
+def typed_attributes(spec):
+    """The unit (of a Real), the ``min``/``max`` (the cores' declared closed bounds, control/core.py Param,
+    Port) and the start value (``repr``: exact) of a variable."""
+    typed = {}
+    if spec.type == "Real":
+        typed["unit"] = spec.unit
+    for bound in ("min", "max"):
+        value = getattr(spec, bound)
+        if value is not None:
+            typed[bound] = repr(float(value)) if spec.type == "Real" else str(int(value))
+    if spec.start is not None:
+        typed["start"] = _start_text(spec)
+    return typed
+
+
 def complete_model_description(xml, slave, guid, vendor=None):
     """Return the completed ``modelDescription.xml`` (bytes) for the slave class ``slave``.
 
@@ -162,14 +189,7 @@ def complete_model_description(xml, slave, guid, vendor=None):
     for key, value in CAPABILITIES.items():
         cs.set(key, value)
 
-    unit_definitions(root, specs)
-
-    logs = old.find("LogCategories")
-    if logs is not None:
-        root.append(logs)
-
-    ET.SubElement(root, "DefaultExperiment", {"startTime": "0.0", "stopTime": repr(float(slave.stop_time)),
-                                              "stepSize": repr(slave.default_step())})
+    units_logs_experiment(root, specs, slave, old)
 
     if vendor:
         tool = ET.SubElement(ET.SubElement(root, "VendorAnnotations"), "Tool", {"name": "fracimp-fmu"})
@@ -182,16 +202,7 @@ def complete_model_description(xml, slave, guid, vendor=None):
         if s.initial:
             attrib["initial"] = s.initial
         sv = ET.SubElement(variables, "ScalarVariable", attrib)
-        typed = {}
-        if s.type == "Real":
-            typed["unit"] = s.unit
-        for bound in ("min", "max"):  # the cores' declared closed bounds (control/core.py Param, Port)
-            value = getattr(s, bound)
-            if value is not None:
-                typed[bound] = repr(float(value)) if s.type == "Real" else str(int(value))
-        if s.start is not None:
-            typed["start"] = _start_text(s)
-        ET.SubElement(sv, s.type, typed)
+        ET.SubElement(sv, s.type, typed_attributes(s))
 
     model_structure(root, specs, slave)
 

@@ -13,7 +13,7 @@ slave does), and the build's facts in ``Annotations/Annotation[@type='fracimp-fm
 import xml.etree.ElementTree as ET
 
 from .. import __version__
-from .model_description import _start_text, unit_definitions
+from .model_description import typed_attributes, units_logs_experiment
 from .slave3 import TYPES3
 
 __all__ = ["complete_model_description3"]
@@ -42,12 +42,7 @@ def complete_model_description3(xml, slave, token, vendor):
         "variableNamingConvention": "flat"})
     ET.SubElement(root, "CoSimulation", {"modelIdentifier": old.find("CoSimulation").get("modelIdentifier"),
                                          **CAPABILITIES3, "hasEventMode": "false"})
-    unit_definitions(root, specs)
-    logs = old.find("LogCategories")
-    if logs is not None:
-        root.append(logs)
-    ET.SubElement(root, "DefaultExperiment", {"startTime": "0.0", "stopTime": repr(float(slave.stop_time)),
-                                              "stepSize": repr(slave.default_step())})
+    units_logs_experiment(root, specs, slave, old)
 
     variables = ET.SubElement(root, "ModelVariables")
     for i, s in enumerate(specs):
@@ -55,17 +50,11 @@ def complete_model_description3(xml, slave, token, vendor):
                   "causality": s.causality, "variability": s.variability}
         if s.initial:
             attrib["initial"] = s.initial
-        if s.type == "Real":
-            attrib["unit"] = s.unit
-        for bound in ("min", "max"):  # the cores' declared closed bounds (control/core.py Param, Port)
-            value = getattr(s, bound)
-            if value is not None:
-                attrib[bound] = repr(float(value)) if s.type == "Real" else str(int(value))
-        if s.start is not None and s.type != "String":
-            attrib["start"] = _start_text(s)
-        var = ET.SubElement(variables, TYPES3[s.type], attrib)
-        if s.start is not None and s.type == "String":
-            ET.SubElement(var, "Start", {"value": str(s.start)})
+        typed = typed_attributes(s)
+        start = typed.pop("start") if s.type == "String" and "start" in typed else None  # an element in FMI 3.0
+        var = ET.SubElement(variables, TYPES3[s.type], {**attrib, **typed})
+        if start is not None:
+            ET.SubElement(var, "Start", {"value": start})
     ET.SubElement(variables, "Float64", {"name": "time", "valueReference": str(len(specs)),
                                          "causality": "independent", "variability": "continuous",
                                          "description": "simulation time [s]"})
