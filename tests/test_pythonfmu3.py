@@ -77,7 +77,7 @@ def test_fmpy_validates_and_simulates_them(side_by_side):
 
 
 def test_fracimp_check_passes_them(fmi3):
-    for name in ("FractionalImpedance", "MotorPlant"):
+    for name in NAMES:
         done = subprocess.run([sys.executable, "-m", "fracimp_fmu.cli", "check", str(fmi3[name])],
                               capture_output=True, text=True, timeout=600)
         assert done.returncode == 0, done.stdout[-3000:] + done.stderr[-3000:]
@@ -114,7 +114,8 @@ def test_a_c_host_without_python_runs_the_loop_and_gets_the_statuses(fmi3, tmp_p
     assert bad.pop("usable_after_reset") == "0"
     assert bad == {case: str(FMI3_ERROR) for case in ("null_values", "null_vrs", "unknown_vr", "n_values", "nan_input",
                                                       "step_after_nan", "out_of_range_parameter", "null_step_results")}
-    assert all(line.endswith(" 1") for line in done.stdout.splitlines() if line.startswith("BAD null"))
+    assert all(line.endswith(" 1") for line in done.stdout.splitlines() if line.startswith("BAD ") and "usable" not in line)
+    assert "SIG 1\n" in done.stdout  # the Python the loader started took no signal handler
 
 
 def test_model_description_declares_what_the_standalone_a_build_does(fmi3, tmp_path):
@@ -156,3 +157,24 @@ def test_without_a_c_compiler_the_build_refuses(tmp_path, monkeypatch):
     with pytest.warns(UserWarning, match="no C compiler"), pytest.raises(RuntimeError, match="C compiler"):
         build_fmus(tmp_path, ["MotorPlant"], fmi_version=3)
     assert not [p for p in tmp_path.iterdir() if p.suffix == ".fmu"]
+
+
+def test_set_bakes_the_start_values_and_fits_as_the_fmi2_build(tmp_path):
+    """``--set`` on the FMI 3.0 build: the start value in the modelDescription, and the same baked fit and
+    coefficients as the FMI 2.0 build with the same value."""
+    starts = {"FractionalImpedance": {"r": 0.8}}
+    got = {version: build_fmus(tmp_path / str(version), ["FractionalImpedance"], starts=starts,
+                               fmi_version=version)[0] for version in (2, 3)}
+
+    def baked(fmu):
+        with zipfile.ZipFile(fmu) as z:
+            files = {Path(n).name: z.read(n) for n in z.namelist()
+                     if n.endswith(("data/baked_fits.json", ".coefficients.json"))}
+            root = ET.fromstring(z.read("modelDescription.xml"))
+        r = next(v for v in root.iter() if v.get("name") == "r")
+        return {"r": r[0].get("start") if len(r) else r.get("start"),
+                **{("coefficients" if k.endswith(".coefficients.json") else k): v for k, v in files.items()}}
+
+    fmi2, fmi3 = baked(got[2]), baked(got[3])
+    assert fmi3["r"] == "0.8" and set(fmi3) == {"r", "baked_fits.json", "coefficients"}
+    assert fmi3 == fmi2

@@ -128,6 +128,44 @@ def _baked_script(script, slave, starts, tmp):
     return baked
 
 
+def bundled(script, starts, tmp, runtime=None):
+    """The slave class of an entry script (with the start values ``starts`` baked in, in ``tmp``), its
+    bundle (:func:`.bundle.make_bundle`; ``runtime``: the pythonfmu runtime files it carries) and the JSON
+    of the filter coefficients its default core uses (None for a plant); warns (:class:`RuntimeImportWarning`)
+    if the FMU needs more than numpy when it loads."""
+    if starts:
+        script = _baked_script(script, load_slave_class(script), starts, tmp)
+    slave = load_slave_class(script)
+    model = slave.__name__
+    core, keys = _default_core(slave)
+    coefficients = None if core is None else filters_json(core)
+    bundle = make_bundle(script, model, Path(tmp) / "src", extra_files=_baked_fits(keys), runtime=runtime)
+    if bundle.import_time:
+        needs = "; ".join(f"{k} (imported by {', '.join(v)})" for k, v in bundle.import_time.items())
+        warnings.warn(f"{model}.fmu will not run with numpy only: it needs {needs} when it loads; "
+                      f"import these inside the functions that need them", RuntimeImportWarning,
+                      stacklevel=3)
+    return slave, bundle, coefficients
+
+
+def vendor_facts(bundle):
+    """The build facts the modelDescription records (``Build`` of the fracimp-fmu annotation)."""
+    return {"package": bundle.name, "entryModule": bundle.script_module, "sha256": bundle.digest,
+            "fracimpVersion": __version__, "importTimeNeeds": " ".join(["numpy", *bundle.import_time]),
+            "onDemandNeeds": " ".join(bundle.on_demand)}
+
+
+def write_fmu(final, write):
+    """``write(path)`` into ``<final>.part``, then renamed to ``final``: no half-written FMU is left."""
+    partial = final.with_suffix(".fmu.part")
+    try:
+        write(partial)
+        os.replace(partial, final)
+    finally:
+        partial.unlink(missing_ok=True)
+    return final
+
+
 def build_fmu(script, out_dir=DEFAULT_OUT, starts=None):
     """Build one FMU from an entry script into ``out_dir``; returns the path of ``<Model>.fmu``.
 
@@ -140,35 +178,12 @@ def build_fmu(script, out_dir=DEFAULT_OUT, starts=None):
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     with tempfile.TemporaryDirectory(prefix=f"fracimp_build_{script.stem}_") as tmp:
-        tmp = Path(tmp)
-        if starts:
-            script = _baked_script(script, load_slave_class(script), starts, tmp)
-        slave = load_slave_class(script)
-        model = slave.__name__
-        core, keys = _default_core(slave)
-        coefficients = None if core is None else filters_json(core)
-        bundle = make_bundle(script, model, tmp / "src", extra_files=_baked_fits(keys))
-        if bundle.import_time:
-            needs = "; ".join(f"{k} (imported by {', '.join(v)})" for k, v in bundle.import_time.items())
-            warnings.warn(f"{model}.fmu will not run with numpy only: it needs {needs} when it loads; "
-                          f"import these inside the functions that need them", RuntimeImportWarning,
-                          stacklevel=2)
+        slave, bundle, coefficients = bundled(script, starts, tmp)
         with _isolated_imports(bundle.name, bundle.script_module):
-            raw = FmuBuilder.build_FMU(bundle.script, dest=tmp / "raw", project_files=[bundle.package_dir],
+            raw = FmuBuilder.build_FMU(bundle.script, dest=Path(tmp) / "raw", project_files=[bundle.package_dir],
                                        **_PYTHONFMU_OPTIONS)
-        guid = bundle.guid
-        vendor = {"package": bundle.name, "entryModule": bundle.script_module, "sha256": bundle.digest,
-                  "fracimpVersion": __version__,
-                  "importTimeNeeds": " ".join(["numpy", *bundle.import_time]),
-                  "onDemandNeeds": " ".join(bundle.on_demand)}
-        final = out_dir / f"{model}.fmu"
-        partial = final.with_suffix(".fmu.part")
-        try:
-            _rewrite_archive(raw, partial, slave, guid, vendor, bundle.name, coefficients, starts or {})
-            os.replace(partial, final)
-        finally:
-            partial.unlink(missing_ok=True)
-    return final
+        return write_fmu(out_dir / f"{slave.__name__}.fmu", lambda part: _rewrite_archive(
+            raw, part, slave, bundle.guid, vendor_facts(bundle), bundle.name, coefficients, starts or {}))
 
 
 def _rewrite_archive(raw, dest, slave, guid, vendor, package, coefficients, starts):

@@ -20,19 +20,14 @@ pythonfmu3 0.3.4 implements no clocks: the clocked build (variant B) is the stan
 """
 
 import json
-import os
 import tempfile
-import warnings
 import zipfile
 from pathlib import Path
 
-from .. import __version__
-from .build import (DEFAULT_OUT, RuntimeImportWarning, _baked_fits, _baked_script, _default_core,
-                    _isolated_imports, load_slave_class, write_resources)
-from .bundle import PACKAGE, make_bundle
+from .build import DEFAULT_OUT, _isolated_imports, bundled, load_slave_class, vendor_facts, write_fmu, write_resources
+from .bundle import PACKAGE
 from .loader import PLATFORM3, binary_entries, compile_loader
 from .model_description3 import complete_model_description3
-from .adapter import filters_json
 
 __all__ = ["build_fmu3", "entry_script3", "pythonfmu3_runtime_files"]
 
@@ -88,37 +83,15 @@ def build_fmu3(script, out_dir=DEFAULT_OUT, starts=None):
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     with tempfile.TemporaryDirectory(prefix=f"fracimp_build3_{script.stem}_") as tmp:
-        tmp = Path(tmp)
-        entry = tmp / "fmi3" / script.name
+        entry = Path(tmp) / "fmi3" / script.name
         entry.parent.mkdir()
         entry.write_text(entry_script3(load_slave_class(script)))
-        if starts:
-            entry = _baked_script(entry, load_slave_class(entry), starts, tmp)
-        slave = load_slave_class(entry)
-        model = slave.__name__
-        core, keys = _default_core(slave)
-        coefficients = None if core is None else filters_json(core)
-        bundle = make_bundle(entry, model, tmp / "src", extra_files=_baked_fits(keys),
-                             runtime=pythonfmu3_runtime_files())
-        if bundle.import_time:
-            needs = "; ".join(f"{k} (imported by {', '.join(v)})" for k, v in bundle.import_time.items())
-            warnings.warn(f"{model}.fmu will not run with numpy only: it needs {needs} when it loads; "
-                          f"import these inside the functions that need them", RuntimeImportWarning,
-                          stacklevel=2)
+        slave, bundle, coefficients = bundled(entry, starts, tmp, runtime=pythonfmu3_runtime_files())
         with _isolated_imports(bundle.name, bundle.script_module):
-            raw = FmuBuilder.build_FMU(bundle.script, dest=tmp / "raw", project_files=[bundle.package_dir])
-        vendor = {"kind": "pythonfmu3", "package": bundle.name, "entryModule": bundle.script_module,
-                  "sha256": bundle.digest, "fracimpVersion": __version__,
-                  "importTimeNeeds": " ".join(["numpy", *bundle.import_time]),
-                  "onDemandNeeds": " ".join(bundle.on_demand)}
-        final = out_dir / f"{model}.fmu"
-        partial = final.with_suffix(".fmu.part")
-        try:
-            _rewrite_archive3(raw, partial, slave, bundle.guid, vendor, bundle.name, coefficients, starts or {})
-            os.replace(partial, final)
-        finally:
-            partial.unlink(missing_ok=True)
-    return final
+            raw = FmuBuilder.build_FMU(bundle.script, dest=Path(tmp) / "raw", project_files=[bundle.package_dir])
+        vendor = {"kind": "pythonfmu3", **vendor_facts(bundle)}
+        return write_fmu(out_dir / f"{slave.__name__}.fmu", lambda part: _rewrite_archive3(
+            raw, part, slave, bundle.guid, vendor, bundle.name, coefficients, starts or {}))
 
 
 def _rewrite_archive3(raw, dest, slave, token, vendor, package, coefficients, starts):

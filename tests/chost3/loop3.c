@@ -5,10 +5,12 @@
  *   CTRL_DIR, PLANT_DIR: unpacked FractionalImpedance.fmu and MotorPlant.fmu; N plant steps of 0.1 ms, the
  *   controller every EVERY of them, the human force F_H held: the loop of fracimp_fmu.control.simulate_loop
  *   (times as integer nanoseconds / 1e9). Prints "ROW x v F_m" per plant step (%.17g), then the statuses of
- *   a short set of bad calls on the controller, "BAD name status", then "DONE".
+ *   a short set of bad calls on the controller, "BAD name status logged", whether SIGINT still has its default
+ *   disposition ("SIG 1": the FMUs' Python took no signal handler), then "DONE".
  */
 #include <dlfcn.h>
 #include <math.h>
+#include <signal.h>
 #include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
@@ -143,6 +145,9 @@ int main(int argc, char **argv) {
     exit_init(ctrl.c);
     printf("BAD usable_after_reset %d %d\n", ctrl.step(ctrl.c, 0.0, 5e-4, fmi3False, &event, &terminate, &early, &last),
            0);
+    struct sigaction sa;
+    sigaction(SIGINT, NULL, &sa);
+    printf("SIG %d\n", sa.sa_handler == SIG_DFL);
     ((fmi3FreeInstanceTYPE *)sym(ctrl.lib, "fmi3FreeInstance"))(ctrl.c);
     ((fmi3FreeInstanceTYPE *)sym(plant.lib, "fmi3FreeInstance"))(plant.c);
     printf("DONE\n");
