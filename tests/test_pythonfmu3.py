@@ -116,6 +116,11 @@ def test_a_c_host_without_python_runs_the_loop_and_gets_the_statuses(fmi3, tmp_p
                                                       "step_after_nan", "out_of_range_parameter", "null_step_results")}
     assert all(line.endswith(" 1") for line in done.stdout.splitlines() if line.startswith("BAD ") and "usable" not in line)
     assert "SIG 1\n" in done.stdout  # the Python the loader started took no signal handler
+    missing = tmp_path / "no-libpython.so"
+    done = subprocess.run([str(host), str(ctrl), ctrl_token, str(plant), plant_token, "1", "1", "0"],
+                          capture_output=True, text=True, timeout=60, env={"FRACIMP_PYTHON_LIBRARY": str(missing)})
+    assert done.returncode == 2 and "instantiate FractionalImpedance failed" in done.stderr
+    assert str(missing) in done.stderr and "FRACIMP_PYTHON_LIBRARY" in done.stderr
 
 
 def test_model_description_declares_what_the_standalone_a_build_does(fmi3, tmp_path):
@@ -178,3 +183,17 @@ def test_set_bakes_the_start_values_and_fits_as_the_fmi2_build(tmp_path):
     fmi2, fmi3 = baked(got[2]), baked(got[3])
     assert fmi3["r"] == "0.8" and set(fmi3) == {"r", "baked_fits.json", "coefficients"}
     assert fmi3 == fmi2
+
+
+def test_a_python_host_exits_cleanly_with_instances_left(fmi3):
+    """pythonfmu 0.7.0 can abort at exit (DESIGN.md §7); an FMI 3.0 FMU left instantiated and stepped does not."""
+    code = ("import sys\nfrom fmpy import extract, read_model_description\nfrom fmpy.fmi3 import FMU3Slave\n"
+            "md = read_model_description(sys.argv[1])\n"
+            "f = FMU3Slave(guid=md.guid, unzipDirectory=extract(sys.argv[1]), modelIdentifier=md.coSimulation"
+            ".modelIdentifier, instanceName='left')\n"
+            "f.instantiate(); f.enterInitializationMode(); f.exitInitializationMode(); f.doStep(0.0, 5e-4)\n"
+            "print('stepped', flush=True)\n")
+    for name in NAMES:
+        done = subprocess.run([sys.executable, "-c", code, str(fmi3[name])], capture_output=True, text=True,
+                              timeout=120)
+        assert (done.returncode, done.stdout) == (0, "stepped\n"), done.stderr[-2000:]
