@@ -197,3 +197,15 @@ def test_a_python_host_exits_cleanly_with_instances_left(fmi3):
         done = subprocess.run([sys.executable, "-c", code, str(fmi3[name])], capture_output=True, text=True,
                               timeout=120)
         assert (done.returncode, done.stdout) == (0, "stepped\n"), done.stderr[-2000:]
+
+
+@pytest.mark.parametrize("name", NAMES)
+def test_random_call_sequences_never_crash_and_every_refusal_says_why(case, fmi3, name):
+    """Seeded random FMI 3.0 call sequences (fmu_cases/case_fuzz3.py: unknown value references, nValues
+    unlike nValueReferences, NULL arrays and results, NaN, bad steps, foreign and junk FMU states, calls
+    out of order, functions the FMU has not): the child survives, and no call returns a non-OK status
+    without a message."""
+    result = case("case_fuzz3.py", {"fmu": str(fmi3[name]), "seed": 17, "cases": 50, "calls": 40})
+    assert result["calls"] == 2000
+    assert result["silent"] == []
+    assert result["_returncode"] == 0
