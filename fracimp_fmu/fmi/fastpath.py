@@ -16,6 +16,10 @@ registry serves every FMU of the process (each FMU bundles its own copy of this 
 runs one more, compiled in at build time, so that it can open a claim before pythonfmu has imported any
 bundle): it lives in ``sys.modules`` under :data:`NAME`, which carries the protocol version (a change of
 the registry's layout, ``claims.box``, needs a new NAME).
+
+The FMI 3.0 loader (``loader3.c``) claims the same way around pythonfmu3's ``fmi3InstantiateCoSimulation``
+and ``fmi3Reset``, only to find the slave (:class:`~.slave3.CoreSlave3`, through ``do_step.__self__``) and
+hand it the start time pythonfmu3 drops; it has no fast path.
 """
 
 import sys
