@@ -75,8 +75,9 @@ class CoreAdapter:
     """Co-simulation slave logic around a core class, for a pythonfmu slave base (FMI 2.0: :class:`~.slave.CoreSlave`,
     FMI 3.0: :class:`~.slave3.CoreSlave3`).
 
-    The FMI layer gives ``_STATUS`` (its status enum: ``ok``, ``warning``, ``error``), ``_variable(spec,
-    getter, setter)`` (its variable object for a :class:`~.variables.VarSpec`) and ``_text(message)`` (a
+    The FMI layer gives ``_STATUS`` (its status enum: ``ok``, ``warning``, ``error``), ``_CLASSES`` (its
+    variable class of each :class:`~.variables.VarSpec` type), ``_ENUMS`` (its causality, variability and
+    initial enums) and ``_text(message)`` (a
     message as its hosts can print it).
 
     Subclass attributes (the entry script sets them):
@@ -130,9 +131,17 @@ class CoreAdapter:
         self._core = None
         self._core_key = None
         self._preview = (None, None, None)  # (key, core, error) of the core built for reads before init
+        causality, variability, initial = self._ENUMS
         for spec in self._specs:
-            var = self._variable(spec, lambda spec=spec: self._read(spec),
-                                 lambda value, spec=spec: self._write(spec, value))
+            var = self._CLASSES[spec.type](
+                spec.name,
+                causality=causality[spec.causality],
+                variability=variability[spec.variability],
+                initial=initial[spec.initial] if spec.initial else None,
+                description=spec.description,
+                getter=lambda spec=spec: self._read(spec),
+                setter=lambda value, spec=spec: self._write(spec, value),
+            )
             self.register_variable(var)
             self._by_vr[var.value_reference] = spec
         # The hot paths of fmi2SetReal/fmi2GetReal: value reference -> input name / output index.

@@ -22,7 +22,7 @@ import xml.etree.ElementTree as ET
 from .. import __version__
 
 __all__ = ["CAPABILITIES", "base_unit", "complete_model_description", "model_structure", "typed_attributes",
-           "unit_definitions", "units_logs_experiment"]
+           "unit_definitions", "units_logs_experiment", "variable_attributes"]
 
 CAPABILITIES = {
     "needsExecutionTool": "false",
@@ -146,6 +146,15 @@ def units_logs_experiment(root, specs, slave, old):
                                               "stepSize": repr(slave.default_step())})
 
 
+def variable_attributes(vr, spec):
+    """Name, value reference ``vr``, description, causality, variability (and initial) of a variable."""
+    attrib = {"name": spec.name, "valueReference": str(vr), "description": spec.description,
+              "causality": spec.causality, "variability": spec.variability}
+    if spec.initial:
+        attrib["initial"] = spec.initial
+    return attrib
+
+
 def typed_attributes(spec):
     """The unit (of a Real), the ``min``/``max`` (the cores' declared closed bounds, control/core.py Param,
     Port) and the start value (``repr``: exact) of a variable."""
@@ -197,11 +206,7 @@ def complete_model_description(xml, slave, guid, vendor=None):
 
     variables = ET.SubElement(root, "ModelVariables")
     for i, s in enumerate(specs):
-        attrib = {"name": s.name, "valueReference": str(i), "description": s.description,
-                  "causality": s.causality, "variability": s.variability}
-        if s.initial:
-            attrib["initial"] = s.initial
-        sv = ET.SubElement(variables, "ScalarVariable", attrib)
+        sv = ET.SubElement(variables, "ScalarVariable", variable_attributes(i, s))
         ET.SubElement(sv, s.type, typed_attributes(s))
 
     model_structure(root, specs, slave)

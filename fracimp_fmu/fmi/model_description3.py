@@ -13,7 +13,7 @@ slave does), and the build's facts in ``Annotations/Annotation[@type='fracimp-fm
 import xml.etree.ElementTree as ET
 
 from .. import __version__
-from .model_description import typed_attributes, units_logs_experiment
+from .model_description import typed_attributes, units_logs_experiment, variable_attributes
 from .slave3 import TYPES3
 
 __all__ = ["complete_model_description3"]
@@ -46,13 +46,9 @@ def complete_model_description3(xml, slave, token, vendor):
 
     variables = ET.SubElement(root, "ModelVariables")
     for i, s in enumerate(specs):
-        attrib = {"name": s.name, "valueReference": str(i), "description": s.description,
-                  "causality": s.causality, "variability": s.variability}
-        if s.initial:
-            attrib["initial"] = s.initial
         typed = typed_attributes(s)
         start = typed.pop("start") if s.type == "String" and "start" in typed else None  # an element in FMI 3.0
-        var = ET.SubElement(variables, TYPES3[s.type], {**attrib, **typed})
+        var = ET.SubElement(variables, TYPES3[s.type], {**variable_attributes(i, s), **typed})
         if start is not None:
             ET.SubElement(var, "Start", {"value": start})
     ET.SubElement(variables, "Float64", {"name": "time", "valueReference": str(len(specs)),

@@ -18,26 +18,11 @@ except ImportError:  # in the library (and while pythonfmu builds the FMU)
 
 __all__ = ["CoreSlave", "filters_json", "printf_safe", "tick_filters"]
 
-_FMI_CLASSES = {"Real": Real, "Integer": Integer, "Boolean": Boolean, "String": String}
-
 
 class CoreSlave(CoreAdapter, Fmi2Slave):
     """FMI 2.0 co-simulation slave around a core class (the attributes: :class:`~.adapter.CoreAdapter`)."""
 
     _STATUS = Fmi2Status
-
-    @staticmethod
-    def _text(message):
-        return printf_safe(message)
-
-    @staticmethod
-    def _variable(spec, getter, setter):
-        return _FMI_CLASSES[spec.type](
-            spec.name,
-            causality=Fmi2Causality[spec.causality],
-            variability=Fmi2Variability[spec.variability],
-            initial=Fmi2Initial[spec.initial] if spec.initial else None,
-            description=spec.description,
-            getter=getter,
-            setter=setter,
-        )
+    _CLASSES = {"Real": Real, "Integer": Integer, "Boolean": Boolean, "String": String}
+    _ENUMS = (Fmi2Causality, Fmi2Variability, Fmi2Initial)
+    _text = staticmethod(printf_safe)

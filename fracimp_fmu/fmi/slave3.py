@@ -32,7 +32,6 @@ __all__ = ["CoreSlave3", "Fmi3Slave", "TYPES3", "filters_json", "fmi3_text"]
 
 # FMI 3.0 type of each FMI 2.0 variable type of :mod:`.variables`
 TYPES3 = {"Real": "Float64", "Integer": "Int32", "Boolean": "Boolean", "String": "String"}
-_CLASSES3 = {"Real": Float64, "Integer": Int32, "Boolean": Boolean, "String": String}
 _CALLS3 = {"fmi2GetFMUstate": "fmi3GetFMUState", "fmi2SetFMUstate": "fmi3SetFMUState",
            "fmi2DeSerializeFMUstate": "fmi3DeserializeFMUState", "fmi2SetupExperiment": "fmi3EnterInitializationMode"}
 _NAMES = re.compile(r"fmi2(?:(?:Get|Set)(?:Real|Integer)\b|GetFMUstate|SetFMUstate|DeSerializeFMUstate|SetupExperiment)|"
@@ -63,6 +62,9 @@ class CoreSlave3(CoreAdapter, Fmi3Slave):
     """FMI 3.0 co-simulation slave around a core class (the attributes: :class:`~.adapter.CoreAdapter`)."""
 
     _STATUS = Fmi3Status
+    _CLASSES = {"Real": Float64, "Integer": Int32, "Boolean": Boolean, "String": String}
+    _ENUMS = (Fmi3Causality, Fmi3Variability, Fmi3Initial)
+    _text = staticmethod(fmi3_text)
 
     def __init__(self, **kwargs):
         super().__init__(**kwargs)
@@ -70,22 +72,6 @@ class CoreSlave3(CoreAdapter, Fmi3Slave):
                        description="simulation time [s]", getter=self._time)
         self.register_variable(time)
         self._time_vr = time.value_reference
-
-    @staticmethod
-    def _text(message):
-        return fmi3_text(message)
-
-    @staticmethod
-    def _variable(spec, getter, setter):
-        return _CLASSES3[spec.type](
-            spec.name,
-            causality=Fmi3Causality[spec.causality],
-            variability=Fmi3Variability[spec.variability],
-            initial=Fmi3Initial[spec.initial] if spec.initial else None,
-            description=spec.description,
-            getter=getter,
-            setter=setter,
-        )
 
     def _time(self):
         return self._t0 if self._t_next is None else self._t_next
