@@ -7,6 +7,7 @@ running the felt-impedance loop, which gives the library's loop of the cores (co
 bit; the modelDescription against the FMI 3.0 standalone build's. The FMUs run in child processes.
 """
 
+import math
 import shutil
 import subprocess
 import sys
@@ -91,13 +92,22 @@ def _unzipped(fmu, where):
     return folder, token
 
 
-@pytest.mark.skipif(CC is None, reason="needs gcc")
-def test_a_c_host_without_python_runs_the_loop_and_gets_the_statuses(fmi3, tmp_path):
+@pytest.fixture(scope="module")
+def loop3(tmp_path_factory):
+    """tests/chost3/loop3.c compiled: an FMI 3.0 C host."""
     import fmpy
 
-    host = tmp_path / "loop3"
+    if CC is None:
+        pytest.skip("needs gcc")
+    host = tmp_path_factory.mktemp("chost3") / "loop3"
     subprocess.run([CC, "-O2", "-Wall", "-Werror", f"-I{Path(fmpy.__file__).parent / 'c-code'}",
-                    str(ROOT / "tests" / "chost3" / "loop3.c"), "-o", str(host), "-ldl", "-lm"], check=True)
+                    str(ROOT / "tests" / "chost3" / "loop3.c"), "-o", str(host), "-ldl", "-lm", "-lpthread"],
+                   check=True)
+    return host
+
+
+def test_a_c_host_without_python_runs_the_loop_and_gets_the_statuses(fmi3, loop3, tmp_path):
+    host = loop3
     ctrl, ctrl_token = _unzipped(fmi3["FractionalImpedance"], tmp_path)
     plant, plant_token = _unzipped(fmi3["MotorPlant"], tmp_path)
     n, every, f_h = 2000, 5, 0.7
@@ -121,6 +131,20 @@ def test_a_c_host_without_python_runs_the_loop_and_gets_the_statuses(fmi3, tmp_p
                           capture_output=True, text=True, timeout=60, env={"FRACIMP_PYTHON_LIBRARY": str(missing)})
     assert done.returncode == 2 and "instantiate FractionalImpedance failed" in done.stderr
     assert str(missing) in done.stderr and "FRACIMP_PYTHON_LIBRARY" in done.stderr
+
+
+def test_two_host_threads_step_two_instances(fmi3, loop3, tmp_path):
+    """Each host thread gets its own Python thread state (loader_python.h); the FMU is dlclosed after."""
+    plant, token = _unzipped(fmi3["MotorPlant"], tmp_path)
+    n = 3000
+    done = subprocess.run([str(loop3), "threads", str(plant), "MotorPlant", token, str(n)], capture_output=True,
+                          text=True, timeout=120, env={})
+    assert done.returncode == 0 and done.stdout.endswith("DONE\n"), done.stderr[-3000:]
+    outs = [float(v) for v in done.stdout.split("THREADS ")[1].split("\n")[0].split()]
+    truth = control.MotorPlant()
+    for i in range(n):
+        x = truth.step((i + 1) * 100000 / 1e9 - i * 100000 / 1e9, math.sin(i / 100.0), 0.0)[0]  # libm sin, as C
+    assert outs == [x, x] and x != 0.0
 
 
 def test_model_description_declares_what_the_standalone_a_build_does(fmi3, tmp_path):

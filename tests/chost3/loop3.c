@@ -1,7 +1,11 @@
 /* A plain C FMI 3.0 host for tests/test_pythonfmu3.py: it dlopens the FMI 3.0 pythonfmu FMUs as any C
  * importer does, with no Python of its own (run with an empty environment).
  *
- * usage: loop3 CTRL_DIR CTRL_TOKEN PLANT_DIR PLANT_TOKEN N EVERY F_H
+ * usage: loop3 threads DIR ID TOKEN N
+ *   two instances of one FMU (input vr 0, output vr 2), instantiated and stepped N times (h = 0.1 ms, the
+ *   input sin(n / 100)) each from its own thread, then freed from the main thread and the FMU dlclosed:
+ *   prints "THREADS out1 out2" (%.17g, the last outputs: equal), then "DONE".
+ *        loop3 CTRL_DIR CTRL_TOKEN PLANT_DIR PLANT_TOKEN N EVERY F_H
  *   CTRL_DIR, PLANT_DIR: unpacked FractionalImpedance.fmu and MotorPlant.fmu; N plant steps of 0.1 ms, the
  *   controller every EVERY of them, the human force F_H held: the loop of fracimp_fmu.control.simulate_loop
  *   (times as integer nanoseconds / 1e9). Prints "ROW x v F_m" per plant step (%.17g), then the statuses of
@@ -10,6 +14,7 @@
  */
 #include <dlfcn.h>
 #include <math.h>
+#include <pthread.h>
 #include <signal.h>
 #include <stdio.h>
 #include <stdlib.h>
@@ -83,7 +88,37 @@ static void step(Fmu *f, double t, double h) {
 
 enum { CTRL_X = 0, CTRL_FM = 2, CTRL_BD = 5, PLANT_FM = 0, PLANT_FH = 1, PLANT_X = 2, PLANT_V = 3 };
 
+typedef struct {
+    Fmu f;
+    long n;
+    double out;
+} Worker;
+
+static void *work(void *arg) {
+    Worker *w = arg;
+    for (long i = 0; i < w->n; i++) {
+        set1(&w->f, 0, sin((double)i / 100.0));
+        step(&w->f, (double)(i * 100000) / 1e9, (double)((i + 1) * 100000) / 1e9 - (double)(i * 100000) / 1e9);
+        w->out = get1(&w->f, 2);
+    }
+    return NULL;
+}
+
+static int threads(const char *dir, const char *id, const char *token, long n) {
+    Worker w[2] = {{open_fmu(dir, id, token), n, NAN}, {open_fmu(dir, id, token), n, NAN}};
+    pthread_t t[2];
+    for (int k = 0; k < 2; k++) pthread_create(&t[k], NULL, work, &w[k]);
+    for (int k = 0; k < 2; k++) pthread_join(t[k], NULL);
+    for (int k = 0; k < 2; k++) ((fmi3FreeInstanceTYPE *)sym(w[k].f.lib, "fmi3FreeInstance"))(w[k].f.c);
+    printf("THREADS %.17g %.17g\n", w[0].out, w[1].out);
+    dlclose(w[0].f.lib);
+    dlclose(w[1].f.lib);
+    printf("DONE\n");
+    return 0;
+}
+
 int main(int argc, char **argv) {
+    if (argc == 6 && !strcmp(argv[1], "threads")) return threads(argv[2], argv[3], argv[4], strtol(argv[5], NULL, 10));
     if (argc != 8) { fprintf(stderr, "usage: loop3 CTRL_DIR CTRL_TOKEN PLANT_DIR PLANT_TOKEN N EVERY F_H\n"); return 2; }
     Fmu ctrl = open_fmu(argv[1], "FractionalImpedance", argv[2]);
     Fmu plant = open_fmu(argv[3], "MotorPlant", argv[4]);
