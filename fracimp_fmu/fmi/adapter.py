@@ -29,7 +29,8 @@ loader, :mod:`.loader`, then makes every call that logged an error return ``fmi2
   ``TICK_TOL`` of a tick) is refused; the state is unchanged and the master may step again.
 
 The loader answers ``fmi2Terminated`` itself: a refused step is no end (false), and it checks the
-arguments pythonfmu would crash on before any call reaches Python (``loader.c``).
+arguments pythonfmu would crash on before any call reaches Python (``loader.c``; FMI 3.0: ``loader3.c``,
+which also answers ``terminateSimulation`` false and ``lastSuccessfulTime``).
 
 Log messages (with pythonfmu alone: only with logging on; through the loader: errors and warnings
 always) go through the FMI layer's ``_text``: for FMI 2.0 safe for printf-style loggers (``%``
