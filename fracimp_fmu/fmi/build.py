@@ -34,10 +34,11 @@ import zipfile
 from pathlib import Path
 
 from .. import __version__
+from .adapter import CoreAdapter
 from .bundle import PACKAGE_DIR, make_bundle, pythonfmu_runtime_files
 from .loader import PLATFORM, binary_entries
 from .model_description import complete_model_description
-from .slave import CoreSlave, filters_json
+from .slave import filters_json
 
 __all__ = ["DEFAULT_OUT", "FMU_NAMES", "SCRIPTS_DIR", "RuntimeImportWarning", "build_fmu", "build_fmus",
            "load_slave_class"]
@@ -73,7 +74,8 @@ def _isolated_imports(*prefixes):
 
 
 def load_slave_class(script):
-    """The :class:`CoreSlave` subclass an entry script defines (imported under a private module name)."""
+    """The slave class (a :class:`~.slave.CoreSlave` or, FMI 3.0, :class:`~.slave3.CoreSlave3` subclass) an
+    entry script defines (imported under a private module name)."""
     script = Path(script)
     name = f"_fracimp_entry_{script.stem}"
     spec = importlib.util.spec_from_file_location(name, script)
@@ -84,7 +86,7 @@ def load_slave_class(script):
     finally:
         del sys.modules[name]
     found = [c for c in vars(module).values()
-             if inspect.isclass(c) and issubclass(c, CoreSlave) and c.__module__ == name]
+             if inspect.isclass(c) and issubclass(c, CoreAdapter) and c.__module__ == name]
     if len(found) != 1:
         raise RuntimeError(f"{script} must define exactly one CoreSlave subclass, found {len(found)}")
     return found[0]
@@ -126,6 +128,44 @@ def _baked_script(script, slave, starts, tmp):
     return baked
 
 
+def bundled(script, starts, tmp, runtime=None):
+    """The slave class of an entry script (with the start values ``starts`` baked in, in ``tmp``), its
+    bundle (:func:`.bundle.make_bundle`; ``runtime``: the pythonfmu runtime files it carries) and the JSON
+    of the filter coefficients its default core uses (None for a plant); warns (:class:`RuntimeImportWarning`)
+    if the FMU needs more than numpy when it loads."""
+    if starts:
+        script = _baked_script(script, load_slave_class(script), starts, tmp)
+    slave = load_slave_class(script)
+    model = slave.__name__
+    core, keys = _default_core(slave)
+    coefficients = None if core is None else filters_json(core)
+    bundle = make_bundle(script, model, Path(tmp) / "src", extra_files=_baked_fits(keys), runtime=runtime)
+    if bundle.import_time:
+        needs = "; ".join(f"{k} (imported by {', '.join(v)})" for k, v in bundle.import_time.items())
+        warnings.warn(f"{model}.fmu will not run with numpy only: it needs {needs} when it loads; "
+                      f"import these inside the functions that need them", RuntimeImportWarning,
+                      stacklevel=3)
+    return slave, bundle, coefficients
+
+
+def vendor_facts(bundle):
+    """The build facts the modelDescription records (``Build`` of the fracimp-fmu annotation)."""
+    return {"package": bundle.name, "entryModule": bundle.script_module, "sha256": bundle.digest,
+            "fracimpVersion": __version__, "importTimeNeeds": " ".join(["numpy", *bundle.import_time]),
+            "onDemandNeeds": " ".join(bundle.on_demand)}
+
+
+def write_fmu(final, write):
+    """``write(path)`` into ``<final>.part``, then renamed to ``final``: no half-written FMU is left."""
+    partial = final.with_suffix(".fmu.part")
+    try:
+        write(partial)
+        os.replace(partial, final)
+    finally:
+        partial.unlink(missing_ok=True)
+    return final
+
+
 def build_fmu(script, out_dir=DEFAULT_OUT, starts=None):
     """Build one FMU from an entry script into ``out_dir``; returns the path of ``<Model>.fmu``.
 
@@ -138,35 +178,12 @@ def build_fmu(script, out_dir=DEFAULT_OUT, starts=None):
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     with tempfile.TemporaryDirectory(prefix=f"fracimp_build_{script.stem}_") as tmp:
-        tmp = Path(tmp)
-        if starts:
-            script = _baked_script(script, load_slave_class(script), starts, tmp)
-        slave = load_slave_class(script)
-        model = slave.__name__
-        core, keys = _default_core(slave)
-        coefficients = None if core is None else filters_json(core)
-        bundle = make_bundle(script, model, tmp / "src", extra_files=_baked_fits(keys))
-        if bundle.import_time:
-            needs = "; ".join(f"{k} (imported by {', '.join(v)})" for k, v in bundle.import_time.items())
-            warnings.warn(f"{model}.fmu will not run with numpy only: it needs {needs} when it loads; "
-                          f"import these inside the functions that need them", RuntimeImportWarning,
-                          stacklevel=2)
+        slave, bundle, coefficients = bundled(script, starts, tmp)
         with _isolated_imports(bundle.name, bundle.script_module):
-            raw = FmuBuilder.build_FMU(bundle.script, dest=tmp / "raw", project_files=[bundle.package_dir],
+            raw = FmuBuilder.build_FMU(bundle.script, dest=Path(tmp) / "raw", project_files=[bundle.package_dir],
                                        **_PYTHONFMU_OPTIONS)
-        guid = bundle.guid
-        vendor = {"package": bundle.name, "entryModule": bundle.script_module, "sha256": bundle.digest,
-                  "fracimpVersion": __version__,
-                  "importTimeNeeds": " ".join(["numpy", *bundle.import_time]),
-                  "onDemandNeeds": " ".join(bundle.on_demand)}
-        final = out_dir / f"{model}.fmu"
-        partial = final.with_suffix(".fmu.part")
-        try:
-            _rewrite_archive(raw, partial, slave, guid, vendor, bundle.name, coefficients, starts or {})
-            os.replace(partial, final)
-        finally:
-            partial.unlink(missing_ok=True)
-    return final
+        return write_fmu(out_dir / f"{slave.__name__}.fmu", lambda part: _rewrite_archive(
+            raw, part, slave, bundle.guid, vendor_facts(bundle), bundle.name, coefficients, starts or {}))
 
 
 def _rewrite_archive(raw, dest, slave, guid, vendor, package, coefficients, starts):
@@ -181,26 +198,33 @@ def _rewrite_archive(raw, dest, slave, guid, vendor, package, coefficients, star
                 data = complete_model_description(data, slave, guid, vendor)
             for name, blob in binary_entries(item.filename, data):  # the native loader (.loader)
                 dst.writestr(name, blob)
-        runtime = f"resources/{package}/_pythonfmu/"
-        dst.writestr(runtime + "__init__.py",
-                     '"""The runtime part of pythonfmu (MIT licence), bundled so that this FMU shares no '
-                     'module."""\n')
-        for f in pythonfmu_runtime_files():
-            dst.write(f, runtime + f.name)
-        licence = _pythonfmu_licence()
-        if licence:
-            dst.writestr(runtime + "LICENSE", licence)
-        if coefficients is not None:
-            dst.writestr(f"resources/{package}.coefficients.json",
-                         json.dumps({"parameters": starts or "defaults", "filters": json.loads(coefficients)},
-                                    indent=1))
+        write_resources(dst, package, "pythonfmu", pythonfmu_runtime_files(), coefficients, starts)
 
 
-def _pythonfmu_licence():
+def write_resources(dst, package, distribution, runtime_files, coefficients, starts):
+    """Into the archive ``dst``: the runtime part of pythonfmu (``distribution``: its ``runtime_files``, its
+    licence, an ``__init__`` of our own) as ``resources/<package>/_<distribution>/`` (moved inside the bundle,
+    so that no FMU provides or uses a process-wide module), and the filter coefficients the start values use
+    (``coefficients``: JSON text or None; ``starts``: the baked start values)."""
+    runtime = f"resources/{package}/_{distribution}/"
+    dst.writestr(runtime + "__init__.py",
+                 f'"""The runtime part of {distribution} (MIT licence), bundled so that this FMU shares no '
+                 f'module."""\n')
+    for f in runtime_files:
+        dst.write(f, runtime + f.name)
+    licence = _pythonfmu_licence(distribution)
+    if licence:
+        dst.writestr(runtime + "LICENSE", licence)
+    if coefficients is not None:
+        dst.writestr(f"resources/{package}.coefficients.json",
+                     json.dumps({"parameters": starts or "defaults", "filters": json.loads(coefficients)}, indent=1))
+
+
+def _pythonfmu_licence(distribution):
     from importlib import metadata
 
     try:
-        files = metadata.files("pythonfmu") or []
+        files = metadata.files(distribution) or []
     except metadata.PackageNotFoundError:
         return None
     for f in files:
@@ -209,12 +233,17 @@ def _pythonfmu_licence():
     return None
 
 
-def build_fmus(out_dir=DEFAULT_OUT, names=FMU_NAMES, scripts_dir=SCRIPTS_DIR, progress=None, starts=None):
+def build_fmus(out_dir=DEFAULT_OUT, names=FMU_NAMES, scripts_dir=SCRIPTS_DIR, progress=None, starts=None,
+               fmi_version=2):
     """Build the named FMUs from ``scripts_dir/<name>.py``; returns their paths.
 
     ``progress`` (callable taking a line of text) reports each FMU and its build time; ``starts``
-    (``{model: {parameter: value}}``, :func:`.overrides.parse_overrides`) are baked start values.
+    (``{model: {parameter: value}}``, :func:`.overrides.parse_overrides`) are baked start values;
+    ``fmi_version`` 3: the FMI 3.0 FMUs (:mod:`.build3`; no cross-check files).
     """
+    from .build3 import build_fmu3
+
+    build = build_fmu3 if fmi_version == 3 else build_fmu
     starts = starts or {}
     paths = []
     for name in names:
@@ -222,10 +251,12 @@ def build_fmus(out_dir=DEFAULT_OUT, names=FMU_NAMES, scripts_dir=SCRIPTS_DIR, pr
         if not script.is_file():
             raise FileNotFoundError(f"no entry script {script} (the FMU entry scripts live in fmus/)")
         t = time.perf_counter()
-        paths.append(build_fmu(script, out_dir, starts.get(name)))
+        paths.append(build(script, out_dir, starts.get(name)))
         if progress:
             baked = ", ".join(f"{k}={v!r}" for k, v in starts.get(name, {}).items())
             progress(f"built {paths[-1]} in {time.perf_counter() - t:.1f} s" + (f" (baked: {baked})" if baked else ""))
+    if fmi_version == 3:
+        return paths
     # FMI Cross-Check artefacts (reference results of the library cores): see .crosscheck
     from .crosscheck import write_crosscheck
 
@@ -245,8 +276,8 @@ def add_arguments(parser):
     parser.add_argument("--standalone", action="store_true",
                         help="build the FMUs as generated C (no Python inside; see README: Standalone FMUs)")
     parser.add_argument("--fmi-version", type=int, choices=(2, 3), default=2, dest="fmi_version",
-                        help="FMI version of the FMUs (default 2; 3 with --standalone only: the pythonfmu FMUs "
-                             "are FMI 2.0; see README: FMI 3.0 FMUs)")
+                        help="FMI version of the FMUs (default 2; 3: FMI 3.0 Co-Simulation, built with pythonfmu3 "
+                             "or with --standalone as C; see README: FMI 3.0 FMUs)")
     parser.add_argument("--clocks", action="store_true",
                         help="with --standalone --fmi-version 3: the controllers declare their input and output "
                              "rates as clocks and have Event Mode (they still tick by themselves in importers "
@@ -261,8 +292,9 @@ def run(args):
     from .overrides import parse_overrides
 
     standalone, version = args.standalone, args.fmi_version
-    if version == 3 and not standalone:
-        raise ValueError("--fmi-version 3: the pythonfmu FMUs are FMI 2.0 only; add --standalone for FMI 3.0 FMUs")
+    if args.clocks and version == 3 and not standalone:
+        raise ValueError("--clocks needs --standalone: the FMI 3.0 pythonfmu FMUs are built with pythonfmu3 0.3.4, "
+                         "which implements no clocks (fracimp build --standalone --fmi-version 3 --clocks)")
     if args.clocks and not (standalone and version == 3):
         raise ValueError("--clocks needs --standalone --fmi-version 3 (FMI 2.0 has no clocks)")
     unknown = sorted(set(args.names) - set(FMU_NAMES))
@@ -280,7 +312,7 @@ def run(args):
         return 0
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always", RuntimeImportWarning)
-        build_fmus(args.out, names=args.names, progress=print, starts=starts)
+        build_fmus(args.out, names=args.names, progress=print, starts=starts, fmi_version=version)
     for w in caught:
         print(f"warning: {w.message}", file=sys.stderr)
     return 0
