@@ -1,5 +1,6 @@
 """``fracimp check --reference`` on our FMI 3.0 standalone builds (A: no clocks, B: ``--clocks``) against the
-FMI 3.0 Cross-Check files the build writes, and B's refusal of a clocked input set in Step Mode."""
+FMI 3.0 Cross-Check files the build writes, and B's refusal of a clocked input set while its clock is not
+active (in Step Mode, or in an Event Mode where only outClock ticks)."""
 
 import shutil
 
@@ -39,6 +40,12 @@ def test_a_and_b_pass_the_check_with_their_cross_check_files(builds, kind):
     for rule in ("dynamic.exports", "dynamic.feedthrough", "dynamic.tick-contract"):
         assert report.find(rule, outcome="pass"), rule
     assert bool(report.find("dynamic.event-mode", outcome="pass")) == (kind == "B")
+    if kind == "B":  # x set where inClock is not active, both cases refused by B
+        labels = [f.message.split(":")[0] for f in report.find("dynamic.event-mode", "x (eventModeUsed = true)")
+                  if f.message.startswith("clocked")]
+        assert labels == ["clocked input x set in Step Mode (eventModeUsed = true)",
+                          "clocked input x set in an Event Mode where inClock is not active (at t0 + h, outClock "
+                          "activated) (eventModeUsed = true)"]
 
 
 def test_the_fmi3_cross_check_folders_follow_the_cross_check_rules(builds):
@@ -67,7 +74,7 @@ def test_a_reference_the_fmu_does_not_meet_fails_the_cross_check(builds, tmp_pat
     assert report.find("crosscheck", "v_est", "pass")
 
 
-def test_b_refuses_a_clocked_input_in_step_mode_and_sets_nothing(builds):
+def test_b_refuses_a_clocked_input_while_its_clock_is_not_active_and_sets_nothing(builds):
     from fmpy import extract, read_model_description
     from fmpy.fmi1 import FMICallException
     from fmpy.fmi3 import FMU3Slave
@@ -90,5 +97,22 @@ def test_b_refuses_a_clocked_input_in_step_mode_and_sets_nothing(builds):
                         "Event Mode while inClock is active (FMI 3.0 §2.2.8), not in Step Mode; nothing was set")
     assert fmu.getFloat64([vr["x"], vr["v_ref"]]) == [1e-3, 0.0]  # nothing applied
     fmu.doStep(0.0, 5e-4)  # the instance is usable
+    fmu.enterEventMode()  # at 0.5 ms only outClock ticks: x may not be set
+    fmu.setClock([vr["outClock"]], [True])
+    with pytest.raises(FMICallException):
+        fmu.setFloat64([vr["x"], vr["v_ref"]], [2e-3, 0.1])
+    assert said[-1] == ("fmi3SetFloat64: input x is clocked by inClock: with eventModeUsed = true it is set only in "
+                        "Event Mode while inClock is active (FMI 3.0 §2.2.8), not in an Event Mode where inClock is "
+                        "not active; nothing was set")
+    assert fmu.getFloat64([vr["x"], vr["v_ref"]]) == [1e-3, 0.0]
+    fmu.updateDiscreteStates()  # the output tick at 0.5 ms on the input of 0 ms
+    fmu.enterStepMode()
+    fmu.doStep(5e-4, 5e-4)
+    fmu.enterEventMode()  # at 1 ms both tick: legal again
+    fmu.setClock([vr["inClock"], vr["outClock"]], [True, True])
+    fmu.setFloat64([vr["x"]], [2e-3])
+    fmu.updateDiscreteStates()
+    assert fmu.getFloat64([vr["x"]]) == [2e-3]
+    fmu.enterStepMode()
     fmu.terminate()
     fmu.freeInstance()

@@ -392,17 +392,20 @@ FMI3_Export fmi3Status fmi3GetFloat64(fmi3Instance instance, const fmi3ValueRefe
 
 #if FMI3_CLOCKS
 /* FMI 3.0 §2.2.8: with eventModeUsed = true a clocked variable is set only in Event Mode while its clock
- * is active. An input (clocked by inClock) set in Step Mode: 1 (logged; the call sets none of its values).
- * An input set in an Event Mode where only outClock ticks is kept for inClock's next tick. */
+ * is active. An input (clocked by inClock) set in Step Mode, or in an Event Mode where inClock is not
+ * active (not set by fmi3SetClock, or deactivated by fmi3UpdateDiscreteStates): 1 (logged; the call sets
+ * none of its values, the instance stays usable). */
 static int clocked_input_refused(Instance3 *w, const char *function, const fmi3ValueReference vr[], size_t nvr) {
     size_t i;
-    if (!w->event_mode_used || !vr || fracimp_instance_data(w->inner)->phase != P_STEP || w->mode != M_STEP)
+    if (!w->event_mode_used || !vr || fracimp_instance_data(w->inner)->phase != P_STEP
+        || (w->mode == M_EVENT && w->active[0]))
         return 0;
     for (i = 0; i < nvr; i++)
         if (vr[i] < fracimp_n_variables && fracimp_variables[vr[i]].kind == K_INPUT) {
             snprintf(w->msg, sizeof w->msg, "%s: input %s is clocked by inClock: with eventModeUsed = true it is "
-                     "set only in Event Mode while inClock is active (FMI 3.0 §2.2.8), not in Step Mode; nothing "
-                     "was set", function, fracimp_variables[vr[i]].name);
+                     "set only in Event Mode while inClock is active (FMI 3.0 §2.2.8), not %s; nothing was set",
+                     function, fracimp_variables[vr[i]].name,
+                     w->mode == M_STEP ? "in Step Mode" : "in an Event Mode where inClock is not active");
             log3(w, fmi3Error, w->msg);
             return 1;
         }
