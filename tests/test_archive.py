@@ -105,7 +105,7 @@ def test_check_fails_unsafe_archives_with_a_finding_not_a_traceback(good, tmp_pa
     for kind, (_, member, words) in CASES.items():
         [f] = [f for f in reports[kind]["findings"] if f["outcome"] == "fail"]
         assert f["rule"] == "static.archive" and f["subject"] == member and words in f["message"], f
-        assert f["section"] == "FMI 2.0.4 §2.3"
+        assert f["section"] == "FMI 2.0.4 §2.3, FMI 3.0 §2.5"  # the version is not read from an unsafe archive
         assert not [g for g in reports[kind]["findings"] if g["rule"].startswith("dynamic")]  # nothing was run
     assert not (tmp_path.parent / "fracimp-slipped").exists()
 

@@ -81,13 +81,16 @@ def test_a_hung_call_is_reported_once_after_the_call_timeout_and_the_check_goes_
     hung = [f for f in r["findings"] if "hangs" in f["message"]]
     assert len(hung) == 1, hung
     [f] = hung
-    assert (f["rule"], f["subject"], f["outcome"]) == ("dynamic.out-of-order", "fmi2DoStep", "fail")
+    # a NaN step size is the importer's error (FMI 2.0.4 §4.2.2): a warning unless --strict, hang or not
+    assert (f["rule"], f["subject"], f["outcome"]) == ("dynamic.out-of-order", "fmi2DoStep", "warn")
     assert "fmi2DoStep(0.0, nan) did not return within 1 s" in f["message"] and f["section"] == "FMI 2.0.4 §4.2.2"
+    assert f["message"].endswith("requires communicationStepSize > 0 of the importer; it does not require the FMU "
+                                 "to detect a step size that is not; fails under --strict)")
     assert "no result within" not in json.dumps(r)  # not the process timeout of 120 s
     # the cases after the hung one ran in a new child process and passed
     after = [g for g in r["findings"] if g["rule"] == "dynamic.out-of-order" and "value reference" in g["message"]]
     assert after and all(g["outcome"] == "pass" for g in after)
-    assert [g["rule"] for g in _by(r, "fail")] == ["dynamic.out-of-order"]
+    assert not _by(r, "fail")
 
 
 def test_strict_fails_what_the_standard_does_not_require(runs):
@@ -96,4 +99,4 @@ def test_strict_fails_what_the_standard_does_not_require(runs):
     failed = {(f["rule"], f["subject"]) for f in _by(r, "fail")}
     assert failed == WARNINGS["CLax"]
     assert not _by(r, "warn")
-    assert runs["proc"].returncode == 1  # CHang fails; the legal ones pass (above)
+    assert runs["proc"].returncode == 0  # the legal ones pass (above), CHang with a warning

@@ -100,6 +100,11 @@ def test_the_dynamic_groups_run_on_fmi3_with_fmi3_sections(out, name):
                    if f.message.startswith("clocked input u set in Step Mode")]
         assert len(clocked) == 1 and "settable only in Event Mode while inClock is active" in clocked[0].message
         assert clocked[0].section == "FMI 3.0 §2.2.8"
+        # and in an Event Mode where only outClock ticks (at 0.5 ms): inClock is not active
+        inactive = [f for f in report.find("dynamic.event-mode", "u (eventModeUsed = true)")
+                    if f.message.startswith("clocked input u set in an Event Mode where inClock is not active "
+                                            "(at t0 + h, outClock activated)")]
+        assert len(inactive) == 1 and "settable only in Event Mode while inClock is active" in inactive[0].message
         ticks = report.find("dynamic.tick-contract", "step-size invariance", "pass")[0]
         assert ticks.message == ("outputs at the common points are identical for steps 0.0005, 0.001, 0.005, 0.0007 s "
                                  "(clock ticks (periodic input clocks of 0.0005, 0.001 s))")
@@ -126,6 +131,12 @@ BROKEN = {
                                                     "h = 0.0005 s"),
     "CSample3ClockedSet": ("dynamic.event-mode", "u (eventModeUsed = true)",
                            "clocked input u set in Step Mode (eventModeUsed = true): silently accepted"),
+    "CSample3InactiveSet": ("dynamic.event-mode", "u (eventModeUsed = true)",
+                            "clocked input u set in an Event Mode where inClock is not active (at t0 + h, outClock "
+                            "activated) (eventModeUsed = true): silently accepted"),
+    "CSample3ArrayState": ("dynamic.state", "canGetAndSetFMUState",
+                           "the FMU state does not hold the whole model: after the state of step 20 was restored "
+                           "into the same instance, the same inputs give other outputs: gy[2] at step 20: "),
     "CSample3EventLax": ("dynamic.event-mode", "w (eventModeUsed = true)",
                          "input w = nan (eventModeUsed = true): silently accepted"),
     "CSample3EventGap": ("dynamic.event-mode", "fmi3DoStep (eventModeUsed = true)",
@@ -141,7 +152,28 @@ def test_a_broken_fmi3_fmu_fails_the_rule_of_its_defect(out, name):
     assert {r for r, _ in failed} == {rule}, [str(f) for f in report.failed]
     found = report.find(rule, subject, "fail")
     assert found and found[0].message.startswith(message), [f.message for f in found]
-    assert found[0].section == (SECTIONS3[rule] if name != "CSample3ClockedSet" else "FMI 3.0 §2.2.8")
+    clocked_set = name in ("CSample3ClockedSet", "CSample3InactiveSet")
+    assert found[0].section == (SECTIONS3[rule] if not clocked_set else "FMI 3.0 §2.2.8")
+
+
+def test_array_variables_are_probed_element_by_element(out):
+    """g (k = 3 elements, k a structural parameter, start "1 2 3") and gy (2 elements) in every probe, with and
+    without Event Mode; the refusal cases, which set scalars, leave the array input out and say so."""
+    report = checked(out, "CSample3Array", strict=True)
+    assert not report.failed, [str(f) for f in report.failed]
+    assert [(f.subject, f.message) for f in report.findings if f.outcome == "skip"] == [
+        ("g", "g is an array variable (<Dimension>, FMI 3.0 §2.4.7.8): the bad-input and out-of-order cases set "
+              "scalars only; not tested there")]
+    for rule in ("dynamic.reset", "dynamic.two-instances", "dynamic.state", "dynamic.variable-step",
+                 "dynamic.tick-contract"):
+        assert report.find(rule, outcome="pass"), rule
+    assert report.find("dynamic.feedthrough", "gy", "pass")[0].message == (
+        "gy does not move when u, w are set (no direct feedthrough, as declared)")
+    events = {f.subject for f in report.find("dynamic.event-mode", outcome="pass")}
+    assert {"fmi3Reset (eventModeUsed = true)", "canGetAndSetFMUState (eventModeUsed = true)"} <= events
+    # the state that loses one element fails on that element (CSample3ArrayState in BROKEN), with Event Mode too
+    lost = checked(out, "CSample3ArrayState", strict=True)
+    assert "gy[2] at step 20" in lost.find("dynamic.state", "canSerializeFMUState", "fail")[0].message
 
 
 def test_a_step_size_refused_with_clocks_fails_the_variable_step_with_and_without_event_mode(out):
@@ -199,7 +231,7 @@ def test_bad_input_is_a_warning_unless_strict(out):
 
 
 def test_a_hung_fmi3_call_is_reported_by_the_watchdog(out):
-    report = check_fmu(build_fmu3(out, "CSample3Hang"), call_timeout=1.0)
+    report = check_fmu(build_fmu3(out, "CSample3Hang"), call_timeout=1.0, strict=True)
     hung = report.find("dynamic.out-of-order", "fmi3DoStep", "fail")
     assert [f.message for f in hung] == ["fmi3DoStep with a NaN step size: fmi3DoStep(0.0, nan) did not return within "
                                          "1 s (the FMU hangs); the probe process was ended and the check went on"]

@@ -10,6 +10,7 @@ A sequence is a list of actions ``[op, *arguments]``:
     ["steps", t0, h, n, {name: [values per step]}]   n steps, setting inputs before each, outputs recorded
     ["set_vr", type, vr, value] ["get_vr", type, vr]  raw value references (unknown ones included)
     ["set_state_bytes", hex]            deSerializeFMUstate + setFMUstate with these bytes
+    ["event", [clock vrs]]              FMI 3.0 with Event Mode: enter it, activate these clocks only
 
 Each action yields ``{"op", "status", "value", "log": [messages]}``; after ``fmi2Fatal`` the remaining
 actions are ``"skipped after fatal"`` (an instance is never called again after fmi2Fatal, DESIGN.md §7).
@@ -69,6 +70,8 @@ def run_actions(inst, actions, log):
             kind, vr = rest
             status, got = inst.call(f"get{kind}", [vr])
             value = None if got is None else (got[0].decode() if kind == "String" else got[0])
+        elif op == "event":
+            status = inst.event(rest[0])
         elif op == "set_state_bytes":
             status, state = inst.call("deSerializeFMUstate", bytes.fromhex(rest[0]))
             if status == 0:

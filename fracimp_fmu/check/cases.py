@@ -20,12 +20,16 @@ __all__ = ["BEYOND", "FmuFacts", "bad_input_cases", "input_cases", "call_order_c
            "out_of_order_cases", "tick_contract_case", "tick_grid"]
 
 
+_STEP_SIZE = ("FMI 2.0.4 §4.2.2 requires communicationStepSize > 0 of the importer; it does not require the FMU to "
+              "detect a step size that is not")
 BEYOND = {
     "fixed-after-init": "FMI 2.0.4 §4.2.4 lets the importer set only inputs and tunable parameters after "
                         "initialization; it does not require the FMU to detect a fixed parameter set then",
     "output-set": "FMI 2.0.4 §2.2.7, §4.2.4 forbid the importer to set an output; the FMU need not detect it",
     "bad-input": "FMI 2.0.4 §2.2.7 asks the importer to keep values within min/max and says nothing of "
                  "non-finite values; the FMU need not refuse them",
+    "negative-step": _STEP_SIZE,
+    "nan-step": _STEP_SIZE,
 }
 """Why each case beyond the standard is one (by its key; ``bad-input`` for every case of that rule)."""
 

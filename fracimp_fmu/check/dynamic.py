@@ -222,16 +222,28 @@ class _Probe:
                                                                                 else " and logged nothing")) from None
         return inst
 
+    def start(self, v):
+        """The start value of a Real variable: a float (0.0 without one), a tuple for an FMI 3.0 array."""
+        if getattr(v, "dimensions", None):
+            return self.host.start_values(v)
+        return float(v.start) if v.start is not None else 0.0
+
     def signal(self, t, phase=0.0):
-        """Values of the Real inputs at time ``t``: start + smooth sines over the run."""
+        """Values of the Real inputs at time ``t``: start + smooth sines over the run (an array's elements
+        each their own phase)."""
         span = _N_STEPS * self.h
         out = {}
         for j, v in enumerate(self.inputs):
-            start = float(v.start) if v.start is not None else 0.0
             nominal = float(v.nominal) if getattr(v, "nominal", None) not in (None, "") else 0.0
-            amp = 0.1 * abs(nominal) if nominal else (0.1 * abs(start) if start else 1e-3)
             f = (j + 1.3) / span
-            out[v.name] = start + amp * math.sin(2 * math.pi * f * (t - self.t0) + j + phase)
+
+            def wave(start, i):
+                amp = 0.1 * abs(nominal) if nominal else (0.1 * abs(start) if start else 1e-3)
+                return start + amp * math.sin(2 * math.pi * f * (t - self.t0) + j + 0.5 * i + phase)
+
+            start = self.start(v)
+            out[v.name] = (tuple(wave(x, i) for i, x in enumerate(start)) if isinstance(start, tuple)
+                           else wave(start, 0))
         return out
 
     def init(self, inst, params=None):
@@ -274,9 +286,30 @@ class InstantiateError(ProbeError):
     """fmi2Instantiate failed."""
 
 
+def _elements(names, row):
+    """``(label, value)`` of each value of a row of outputs; an FMI 3.0 array output gives one per element,
+    labelled ``name[i]`` (from 1)."""
+    for name, v in zip(names, row):
+        if isinstance(v, tuple):
+            yield from ((f"{name}[{i + 1}]", x) for i, x in enumerate(v))
+        else:
+            yield name, v
+
+
+def _each(f, value):
+    """``f`` of a value, or of each element of an array's tuple."""
+    return tuple(map(f, value)) if isinstance(value, tuple) else f(value)
+
+
+def _not_finite(names, rows):
+    """The first ``(label, value)`` of ``rows`` that is a float and not finite, or None."""
+    return next(((n, v) for row in rows for n, v in _elements(names, row)
+                 if isinstance(v, float) and not math.isfinite(v)), None)
+
+
 def _first_difference(a, b, names, k0=0):
     for k, (ra, rb) in enumerate(zip(a, b)):
-        for name, x, y in zip(names, ra, rb):
+        for (name, x), (_, y) in zip(_elements(names, ra), _elements(names, rb)):
             if not (x == y or (x != x and y != y)):
                 return f"{name} at step {k0 + k}: {x!r} vs {y!r}"
     if len(a) != len(b):
@@ -308,8 +341,7 @@ def _sequence(p, case):
     p.init(inst)
     initial = inst.get(*p.outputs)
     rows = p.run(inst, 0, p.n)
-    bad = [(name, v) for row in [initial, *rows] for name, v in zip(p.outputs, row)
-           if isinstance(v, float) and not math.isfinite(v)]
+    bad = _not_finite(p.outputs, [initial, *rows])
     statuses = {"fmi2Terminate": inst.call("terminate")[0]}
     said = p.messages()
     inst.free()
@@ -317,7 +349,7 @@ def _sequence(p, case):
         return [_finding(case, "fail", f"fmi2Terminate returned {p.host.STATUS[statuses['fmi2Terminate']]}; "
                                        f"log: {said}", "fmi2Terminate")]
     if bad:
-        return [_finding(case, "fail", f"output {bad[0][0]} = {bad[0][1]!r} with finite inputs", bad[0][0])]
+        return [_finding(case, "fail", f"output {bad[0]} = {bad[1]!r} with finite inputs", bad[0])]
     return [_finding(case, "pass", f"instantiate, setup, initialisation, {len(rows)} steps of h = {p.h!r} s, "
                                    f"terminate, free: all fmi2OK, outputs finite{_ended(p, inst)}")]
 
@@ -339,12 +371,11 @@ def _feedthrough(p, case):
     p.run(inst, 0, 5)
     out = []
     for name, free in checks:
-        before = inst.get(name)[0]
+        before, = inst.get(name)
         for i in free:
-            start = float(p.vars[i].start) if p.vars[i].start is not None else 0.0
-            inst.set(**{i: start + 1.0 + abs(start)})
-        after = inst.get(name)[0]
-        if not (after == before or (after != after and before != before)):
+            inst.set(**{i: _each(lambda s: s + 1.0 + abs(s), p.start(p.vars[i]))})
+        after, = inst.get(name)
+        if _first_difference([[after]], [[before]], [name]):
             out.append(_finding(case, "fail", f"{name} changed from {before!r} to {after!r} when "
                                               f"{', '.join(free)} were set without a step, but ModelStructure "
                                               f"declares no dependency on them (direct feedthrough)", name))
@@ -478,10 +509,9 @@ def _variable_step(p, case):
             return [_finding(case, "fail", f"{p.host.API}DoStep(t = {t!r}, h = {h!r}) returned {p.host.STATUS[status]} "
                                            f"although canHandleVariableCommunicationStepSize = true; log: "
                                            f"{p.messages()}", f"{p.host.API}DoStep")]
-        row = inst.get(*p.outputs)
-        bad = [(n, v) for n, v in zip(p.outputs, row) if isinstance(v, float) and not math.isfinite(v)]
+        bad = _not_finite(p.outputs, [inst.get(*p.outputs)])
         if bad:
-            return [_finding(case, "fail", f"output {bad[0][0]} = {bad[0][1]!r} after a step of h = {h!r} s")]
+            return [_finding(case, "fail", f"output {bad[0]} = {bad[1]!r} after a step of h = {h!r} s")]
         t += h
         taken += 1
     inst.free()
@@ -516,6 +546,9 @@ def _refuse(p, case):
     if refused and logged:
         return [_finding(case, "pass", f"{label}: {refused[0]['op']} returned {refused[0]['status']}; logged: "
                                        f"{_said(logged)}")]
+    if refused and inst.ended is not None:
+        return [_finding(case, "fail", f"{label}: not refused: the FMU ran the step to its own end of the simulation "
+                                       f"from t = {inst.ended!r} ({p.host.ENDED}) and logged nothing")]
     if refused:
         return [_finding(case, "fail", f"{label}: {refused[0]['op']} returned {refused[0]['status']} but the FMU "
                                        f"logged no message saying why")]
@@ -549,7 +582,7 @@ def _tick_contract(p, case):
         steps = [p.h, 5 * p.h, 10 * p.h, 7 * p.h]
         exact, what = False, "no internal ticks: exact integration, to 1e-9 relative"
     block = 70 * unit  # a whole number of every step size below
-    levels = {v.name: [p.signal(p.t0 + 0.37 * unit * (j + 3))[v.name] * 3.0 + (j + 1) * 1e-3
+    levels = {v.name: [_each(lambda x: x * 3.0 + (j + 1) * 1e-3, p.signal(p.t0 + 0.37 * unit * (j + 3))[v.name])
                        for j in range(2)] for v in p.inputs}
     at_blocks = {}
     for h in steps:
@@ -568,12 +601,12 @@ def _tick_contract(p, case):
         at_blocks[h] = [rows[round(j * block / h) - 1] for j in (1, 2)]
     ref_h = steps[0]
     ref = at_blocks[ref_h]
-    if all(v == 0 for row in ref for v in row):
+    if all(v == 0 for row in ref for _, v in _elements(p.outputs, row)):
         return [_finding(case, "warn", "every output is 0 at the common points: the scenario tests nothing")]
-    scale = max(1.0, max(abs(v) for row in ref for v in row))
+    scale = max(1.0, max(abs(v) for row in ref for _, v in _elements(p.outputs, row)))
     for h, got in at_blocks.items():
         for row, want in zip(got, ref):
-            for name, x, y in zip(p.outputs, row, want):
+            for (name, x), (_, y) in zip(_elements(p.outputs, row), _elements(p.outputs, want)):
                 if (exact and x != y) or (not exact and abs(x - y) > 1e-9 * scale):
                     return [_finding(case, "fail", f"{name} at a common point is {x!r} when stepped at h = {h!r} s "
                                                    f"but {y!r} at h = {ref_h!r} s ({what})", name)]

@@ -30,8 +30,11 @@ periodic input clocks; our plant: exact integration) and the cross-check simulat
 run with eventModeUsed = false. For an FMU with ``hasEventMode`` and periodic input clocks,
 ``dynamic.event-mode`` runs the reset, two-instances, state and variable-step probes, the out-of-order
 cases and the inputs' bad-input cases again with eventModeUsed = true, the clocks ticked by the probe
-(:class:`.host3.Instance`), and a clocked input set in Step Mode, which must be refused (FMI 3.0 §2.2.8;
-a warning unless strict).
+(:class:`.host3.Instance`), and a clocked input set where its clock is not active, in Step Mode and in an
+Event Mode at ``t0 + h`` where only the other clocks ticking then are activated: each must be refused (FMI
+3.0 §2.2.8; a warning unless strict). Array variables (``<Dimension>``, FMI 3.0 §2.4.7.8) are set and
+compared element by element by the probes; the refusal cases set scalars and leave array inputs (and
+array parameters with a range) out, each with a skip finding.
 """
 
 import json
@@ -42,6 +45,7 @@ import sys
 import time
 
 from .cases import BEYOND, FmuFacts, bad_input_cases, out_of_order_cases
+from .static import allowed_range
 from .findings import Finding
 
 __all__ = ["FMI3_API", "SECTIONS3", "check_static3", "check_dynamic3", "groups3"]
@@ -81,6 +85,8 @@ _BEYOND3 = {
     BEYOND["output-set"]: "FMI 3.0 §2.4.7 forbids the importer to set an output; the FMU need not detect it",
     BEYOND["bad-input"]: "FMI 3.0 §2.2.7.3 has min/max inform the importer and lets the FMU handle a violation "
                          "gracefully, and says nothing of non-finite values; the FMU need not refuse them",
+    BEYOND["nan-step"]: "FMI 3.0 §4.2.1 requires communicationStepSize > 0 of the importer; it does not require the "
+                        "FMU to detect a step size that is not",
 }
 _KIND = {"Float64": "Real", "Float32": "Real", "Boolean": "Boolean", "String": "String"}
 _PERIODIC = ("constant", "fixed", "tunable")
@@ -88,11 +94,20 @@ _PERIODIC = ("constant", "fixed", "tunable")
 
 class FmuFacts3(FmuFacts):
     """:class:`.cases.FmuFacts` of an FMI 3.0 description: the scalar variables with FMI 2.0 kinds as
-    ``type`` (Float64 -> Real, the integer types -> Integer) and the FMI 3.0 type as ``fmi_type``."""
+    ``type`` (Float64 -> Real, the integer types -> Integer) and the FMI 3.0 type as ``fmi_type``;
+    ``arrays``, the array inputs and parameters with a range (the refusal cases, which set scalars, leave
+    them out: each gets a skip finding); ``clock_names`` by value reference."""
 
     def read_variables(self, root):
         variables = []
+        self.arrays = []  # the array inputs and parameters (left out: the cases set scalars)
+        self.clock_names = {}
         for i, e in enumerate(_variables(root)):
+            if e.tag == "Clock":
+                self.clock_names[int(e.get("valueReference"))] = e.get("name")
+            if e.find("Dimension") is not None and (e.get("causality") == "input" or (
+                    e.get("causality") == "parameter" and allowed_range(e.attrib, e.get("description", "")))):
+                self.arrays.append(e.get("name"))
             if e.tag in ("Clock", "Binary") or e.find("Dimension") is not None:
                 continue
             kind = _KIND.get(e.tag, "Integer" if "Int" in e.tag or e.tag == "Enumeration" else e.tag)
@@ -159,8 +174,10 @@ def _in_event_mode(cases):
     return cases
 
 
-def _clocked_set_cases(facts):
-    """A clocked input set in Step Mode with eventModeUsed = true: each must be refused (FMI 3.0 §2.2.8)."""
+def _clocked_set_cases(facts, clocks):
+    """A clocked input set with eventModeUsed = true where its clock is not active, each must be refused
+    (FMI 3.0 §2.2.8): in Step Mode after a step, and in an Event Mode at ``t0 + h`` in which only the other
+    periodic input clocks ``clocks`` (``[(vr, interval, shift)]``) ticking then are activated."""
     t0, h = facts.t0, facts.h
     cases = []
     for v in facts.variables:
@@ -168,12 +185,25 @@ def _clocked_set_cases(facts):
             continue
         start = facts.start(v["name"]) or 0
         value = start + 1.0 if v["type"] == "Real" else start + 1
-        cases.append({"rule": "dynamic.event-mode", "subject": v["name"] + _EVENT, "kind": "refuse",
-                      "label": f"clocked input {v['name']} set in Step Mode{_EVENT}",
-                      "actions": [["init", {}], ["step", t0, h], ["set_vr", v["fmi_type"], v["vr"], value],
-                                  ["step", t0 + h, h]],
-                      "offending": 2, "beyond": _CLOCKED_SET, "section": _FMI3 + "§2.2.8"})
+        own = {int(vr) for vr in v["typed"]["clocks"].split()}
+        others = [vr for vr, interval, shift in clocks if vr not in own and interval
+                  and _ticks_at(h - shift, interval)]
+        names = ", ".join(facts.clock_names[vr] for vr in others) or "no clock"
+        mine = ", ".join(facts.clock_names.get(vr, str(vr)) for vr in sorted(own))
+        setting = ["set_vr", v["fmi_type"], v["vr"], value]
+        for where, actions in (("in Step Mode", [["init", {}], ["step", t0, h], setting, ["step", t0 + h, h]]),
+                               (f"in an Event Mode where {mine} is not active (at t0 + h, {names} activated)",
+                                [["init", {}], ["step", t0, h], ["event", others], setting, ["step", t0 + h, h]])):
+            cases.append({"rule": "dynamic.event-mode", "subject": v["name"] + _EVENT, "kind": "refuse",
+                          "label": f"clocked input {v['name']} set {where}{_EVENT}", "actions": actions,
+                          "offending": len(actions) - 2, "beyond": _CLOCKED_SET, "section": _FMI3 + "§2.2.8"})
     return cases
+
+
+def _ticks_at(dt, interval):
+    """True when a periodic clock of ``interval`` ticks ``dt`` after its first tick."""
+    j = round(dt / interval)
+    return j >= 0 and abs(dt - j * interval) <= 1e-9 * interval
 
 
 def groups3(root, reference=None):
@@ -233,6 +263,9 @@ def groups3(root, reference=None):
     for name, cases in refusals().items():
         if cases:
             out[name] = (plain, cases)
+    for name in facts.arrays:
+        skip("dynamic.bad-input", name, f"{name} is an array variable (<Dimension>, FMI 3.0 §2.4.7.8): the bad-input "
+             f"and out-of-order cases set scalars only; not tested there")
     clocks, why = _clock_schedule(root, facts.h)
     ticks = tick_grid(facts) or _clock_ticks(clocks)
     if ticks or _is_ours3(root):
@@ -255,7 +288,8 @@ def groups3(root, reference=None):
             # the parameters are set in Initialization Mode, the same with Event Mode: the inputs' cases only
             found = refusals()
             found["bad-input"] = [c for c in found["bad-input"] if c["actions"][0] == ["init", {}]]
-            refused = [c for cases in found.values() for c in _in_event_mode(cases)] + _clocked_set_cases(facts)
+            refused = [c for cases in found.values() for c in _in_event_mode(cases)] + _clocked_set_cases(facts,
+                                                                                                         clocks)
             if refused:
                 out["event-mode-refusals"] = (events, refused)
         else:

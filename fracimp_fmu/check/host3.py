@@ -9,7 +9,11 @@ Event Mode, activates the clocks ticking then (``fmi3SetClock``), sets the clock
 last tick, calls ``fmi3UpdateDiscreteStates`` until settled (at most 100 times), reads the clocked
 outputs and enters Step Mode; a clocked output holds its value between ticks (FMI 3.0 §2.2, §4.2).
 
-Imports only the standard library and fmpy.
+An array variable (``<Dimension>``, FMI 3.0 §2.4.7.8) is set from and got as a tuple of its nValues
+values, the product of its dimensions: a dimension's ``start``, or the value of the structural parameter
+it names, which the probes never change (its ``start``), :func:`n_values`.
+
+Imports only the standard library and fmpy (and the probes' :class:`.dynamic.ProbeError`).
 """
 
 import ctypes
@@ -21,10 +25,11 @@ from fmpy import platform_tuple, read_model_description, sharedLibraryExtension
 from fmpy.fmi1 import FMICallException
 from fmpy.fmi3 import FMU3Slave, fmi3Float64, fmi3IntervalQualifier, fmi3ValueReference
 
+from .dynamic import ProbeError
 from .host import STATUS, Messages
 
 __all__ = ["API", "COMPARED", "ENDED", "FUNCTIONS", "INSTANTIATE", "REAL", "STANDARD", "STATUS", "Instance", "Log",
-           "fmi_name", "identify", "library_path", "load"]
+           "fmi_name", "identify", "library_path", "load", "n_values", "start_values"]
 
 API = "fmi3"
 INSTANTIATE = "fmi3InstantiateCoSimulation"
@@ -89,6 +94,30 @@ def _access(v):
     return "Int64" if v.type == "Enumeration" else v.type
 
 
+def n_values(v):
+    """nValues of the variable ``v`` (an fmpy ModelVariable): 1 for a scalar, else the product of its
+    dimensions (FMI 3.0 §2.4.7.8); raises :class:`.dynamic.ProbeError` when a size is not declared."""
+    n = 1
+    for i, d in enumerate(v.dimensions or []):
+        size = d.start if d.start is not None else getattr(d.variable, "start", None)
+        if size is None or not str(size).strip().isdigit():
+            raise ProbeError(f"array variable {v.name}: dimension {i + 1} has no start and its structural parameter "
+                             f"{getattr(d.variable, 'name', d.valueReference)!r} no start value: its size is unknown "
+                             f"(FMI 3.0 §2.4.7.8)")
+        n *= int(size)
+    return n
+
+
+def start_values(v):
+    """The start values of the array variable ``v``, a tuple of nValues floats (FMI 3.0 §2.4.7.8: one start
+    value for every element, or nValues of them; 0.0 without a start)."""
+    n = n_values(v)
+    given = [float(x) for x in str(v.start).split()] if v.start is not None else [0.0]
+    if len(given) not in (1, n):
+        raise ProbeError(f"array variable {v.name}: {len(given)} start values for {n} elements (FMI 3.0 §2.4.7.8)")
+    return tuple(given * n if len(given) == 1 else given)
+
+
 class Instance:
     """One FMI 3.0 Co-Simulation instance driven call by call; every call returns its fmi3Status.
 
@@ -148,25 +177,40 @@ class Instance:
     def _is_clocked(self, name):
         return any(name in names for names in self.clocked.values())
 
+    def _set(self, name, value):
+        """fmi3Set<Type> of one variable (a tuple for an array); its status."""
+        v = self.vars[name]
+        return self.call("set" + _access(v), [v.valueReference], list(value) if v.dimensions else [value])[0]
+
+    def _get(self, name):
+        """fmi3Get<Type> of one variable: ``(status, value)``, a tuple for an array."""
+        v = self.vars[name]
+        status, value = self.call("get" + _access(v), [v.valueReference], n_values(v))
+        return status, (None if value is None else tuple(value) if v.dimensions else value[0])
+
     def set(self, **values):
         worst = 0
         for name, value in values.items():
             if self._is_clocked(name) and self.vars[name].causality == "input":
                 self.pending[name] = value  # set at its clock's next tick, in Event Mode
                 continue
-            worst = max(worst, self.call("set" + _access(self.vars[name]), [self.vr(name)], [value])[0])
+            worst = max(worst, self._set(name, value))
         return worst
+
+    def _held(self, name):
+        v = self.vars[name]
+        return self.held.get(name, (0,) * n_values(v) if v.dimensions else 0)
 
     def get(self, *names):
         out = []
         for name in names:
             if name in self.held or (self._is_clocked(name) and self.vars[name].causality == "output"):
-                out.append(self.held.get(name, 0))
+                out.append(self._held(name))
                 continue
-            status, value = self.call("get" + _access(self.vars[name]), [self.vr(name)])
+            status, value = self._get(name)
             if status:
                 raise RuntimeError(f"fmi3Get{_access(self.vars[name])}({name}) returned {STATUS[status]}")
-            out.append(value[0])
+            out.append(value)
         return out
 
     def initialize(self, start_time=0.0, **params):
@@ -201,9 +245,7 @@ class Instance:
         for vr in ticking:
             for name in self.clocked[vr]:
                 if name in self.pending:
-                    v = self.vars[name]
-                    status = max(status, self.call("set" + _access(v), [v.valueReference],
-                                                   [self.pending.pop(name)])[0])
+                    status = max(status, self._set(name, self.pending.pop(name)))
         for _ in range(_SETTLE):
             s, flags = self.call("updateDiscreteStates")
             status = max(status, s)
@@ -218,10 +260,20 @@ class Instance:
         for vr in ticking:
             for name in self.clocked[vr]:
                 if self.vars[name].causality == "output":
-                    s, value = self.call("get" + _access(self.vars[name]), [self.vr(name)])
+                    s, value = self._get(name)
                     status = max(status, s)
-                    self.held[name] = value[0] if value else self.held.get(name, 0)
+                    self.held[name] = value if value is not None else self._held(name)
         return max(status, self._leave())
+
+    def event(self, clocks):
+        """Enter Event Mode (unless in it) and activate ``clocks`` (value references) only; the worst status.
+        The next :meth:`step` ticks the clocks due then in this Event Mode."""
+        status = 0 if self.in_event else self.call("enterEventMode")[0]
+        if status <= 1:
+            self.in_event = True
+            if clocks:
+                status = max(status, self.call("setClock", list(clocks), [True] * len(clocks))[0])
+        return status
 
     def _leave(self):
         self.in_event = self.need_event = False

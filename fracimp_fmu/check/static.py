@@ -32,6 +32,9 @@ from .findings import Finding
 
 __all__ = ["MAX_MODEL_DESCRIPTION", "check_static", "allowed_range", "initial_of"]
 
+_ARCHIVE_SECTIONS = "FMI 2.0.4 §2.3, FMI 3.0 §2.5"
+"""What an unsafe archive's findings cite: the archive is refused before its FMI version is read."""
+
 """Default limit of ``modelDescription.xml`` [bytes] (parsing costs about 0.2 s and 5 bytes of memory per
 byte: a 300 MB file would cost a minute and 1.6 GB before any check ran)."""
 
@@ -75,8 +78,9 @@ def check_static(path, platform_dir=None, max_model_description=MAX_MODEL_DESCRI
     try:
         with zipfile.ZipFile(path) as z:
             unsafe = problems(z, **(limits or {}))
-            for e in unsafe:
-                add("archive", e.member or "archive", "fail", f"{e}: refused, nothing unpacked")
+            for e in unsafe:  # the FMI version is not read from an unsafe archive: both standards' section
+                findings.append(Finding("static.archive", e.member or "archive", "fail",
+                                        f"{e}: refused, nothing unpacked", 0.0, _ARCHIVE_SECTIONS))
             if unsafe:
                 return findings, None
             names = set(z.namelist())
@@ -113,9 +117,11 @@ def check_static(path, platform_dir=None, max_model_description=MAX_MODEL_DESCRI
         check_static3(path, root, names, add3)
         return findings, root
     if version != "2.0" or cs is None:
-        add("model-description", "modelDescription.xml", "fail",
-            f"fmiVersion = {version!r}, CoSimulation element {'present' if cs is not None else 'missing'}: "
-            f"only FMI 2.0 and 3.0 co-simulation FMUs are checked")
+        findings.append(Finding("static.model-description", "modelDescription.xml", "fail",
+                                f"fmiVersion = {version!r}, CoSimulation element "
+                                f"{'present' if cs is not None else 'missing'}: only FMI 2.0 and 3.0 co-simulation "
+                                f"FMUs are checked", 0.0,
+                                "FMI 3.0 §2.4.1, §4" if (version or "").startswith("3.") else ""))
         return findings, None
     add("archive", "archive", "pass", f"{len(names)} members, none unsafe to unpack")
     add("model-description", "modelDescription.xml", "pass",

@@ -61,6 +61,14 @@ VARIANTS = {
                       "about": "as CSample3, without Event Mode one tick per step whatever its size (a defect)"},
     "CSample3ClockedSet": {"clocks": "constant", "defines": ["DEFECT_CLOCKED_SET"],
                            "about": "as CSample3, u is accepted in Step Mode with eventModeUsed (beyond the standard)"},
+    "CSample3InactiveSet": {"clocks": "constant", "defines": ["DEFECT_INACTIVE_SET"],
+                            "about": "as CSample3, u is accepted in an Event Mode where inClock is not active "
+                                     "(beyond the standard)"},
+    "CSample3Array": {"clocks": "constant", "defines": ["WITH_ARRAY"],
+                      "about": "as CSample3, with the array input g (k = 3 elements, k a structural parameter) "
+                               "and the array output gy (2 elements)"},
+    "CSample3ArrayState": {"clocks": None, "defines": ["WITH_ARRAY", "DEFECT_ARRAY_STATE"],
+                           "about": "as CSample3Array without clocks, its FMU state loses gy[1] (a defect)"},
     "CSample3EventLax": {"clocks": "constant", "defines": ["DEFECT_EVENT_LAX"],
                          "about": "as CSample3, u and w accept NaN and inf in Event Mode (beyond the standard)"},
     "CSample3EventGap": {"clocks": "constant", "defines": ["DEFECT_EVENT_GAP"],
@@ -100,9 +108,20 @@ def model_description(name, guid):
         '    <Float64 name="a" valueReference="20" causality="parameter" variability="fixed" start="0.5" '
         'min="0" max="0.999"/>',
     ]
+    arrays = "WITH_ARRAY" in variant.get("defines", [])
+    if arrays:
+        rows += [
+            '    <UInt64 name="k" valueReference="30" causality="structuralParameter" variability="fixed" start="3"/>',
+            f'    <Float64 name="g" valueReference="31" causality="input" variability="discrete" start="1 2 3"{by(1)}>'
+            '<Dimension valueReference="30"/></Float64>',
+            f'    <Float64 name="gy" valueReference="32" causality="output" variability="discrete"{by(2)}>'
+            '<Dimension start="2"/></Float64>',
+        ]
     # Clocked outputs are not initial unknowns (FMI 3.0 §2.4.8).
     initial = ("" if clocks else '    <InitialUnknown valueReference="11" dependencies=""/>\n'
-               '    <InitialUnknown valueReference="12" dependencies=""/>\n')
+               '    <InitialUnknown valueReference="12" dependencies=""/>\n'
+               + ('    <InitialUnknown valueReference="32" dependencies=""/>\n' if arrays else ""))
+    array_output = '    <Output valueReference="32" dependencies="31"/>\n' if arrays else ""
     event_mode = ' hasEventMode="true"' if clocks else ""
     return f"""<?xml version="1.0" encoding="UTF-8"?>
 <fmiModelDescription fmiVersion="3.0" modelName="{name}" instantiationToken="{guid}"
@@ -117,7 +136,7 @@ def model_description(name, guid):
   <ModelStructure>
     <Output valueReference="11" dependencies="{variant.get("y_dependencies", "10 13")}"/>
     <Output valueReference="12" dependencies=""/>
-{initial}  </ModelStructure>
+{array_output}{initial}  </ModelStructure>
 </fmiModelDescription>
 """
 

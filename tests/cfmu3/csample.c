@@ -21,6 +21,9 @@
  * -DDEFECT_RESET: fmi3Reset keeps the filter state z (a defect); -DDEFECT_EVENT_RESET: only with eventModeUsed.
  * -DDEFECT_SHARED: the filter state of fmi3DoStep's ticks is one for all instances (a defect).
  * -DDEFECT_FIXED_STEP: fmi3DoStep refuses every step size but DT, though the FMU says it handles variable ones.
+ * -DWITH_ARRAY: array variables (FMI 3.0 §2.4.7.8): the structural parameter k = 3 (fixed), the input g
+ * with k elements (start "1 2 3"; clocked by inClock in the clocked build) and the output gy with 2
+ * (clocked by outClock), as in sample.h; -DDEFECT_ARRAY_STATE: the FMU state loses gy[1] (a defect).
  * -DDEFECT_ORDER: fmi3DoStep runs in Initialization Mode too (a defect). -DDEFECT_LAX: w accepts NaN and inf.
  * -DDEFECT_HANG: fmi3DoStep with a NaN step size never returns (a defect). -DDEFECT_CRASH: fmi3Reset crashes.
  * -DDEFECT_STUCK: fmi3DoStep never returns from t = 1 ms on (a defect).
@@ -30,6 +33,8 @@
  * -DDEFECT_TICKS: without eventModeUsed, fmi3DoStep runs one output tick per step whatever its size (ticks
  * that follow the step: a defect of the tick contract).
  * -DDEFECT_CLOCKED_SET: with eventModeUsed, u is accepted in Step Mode too (beyond the standard).
+ * -DDEFECT_INACTIVE_SET: with eventModeUsed, u is accepted in an Event Mode where inClock is not active
+ * (beyond the standard).
  * -DDEFECT_EVENT_LAX: in Event Mode, u and w accept NaN and inf (beyond the standard).
  * -DDEFECT_EVENT_GAP: with eventModeUsed, fmi3DoStep accepts a step that does not start where the last ended.
  */
@@ -53,7 +58,13 @@
 #define STEP_EVENT_MARK 100
 
 enum { VR_TIME = 0, VR_IN_CLOCK = 1, VR_OUT_CLOCK = 2, VR_U = 10, VR_Y = 11, VR_N = 12, VR_W = 13, VR_ON = 14,
-       VR_A = 20 };
+       VR_A = 20, VR_K = 30, VR_G = 31, VR_GY = 32 };
+
+#ifdef WITH_ARRAY
+#define HAS_ARRAY 1
+#else
+#define HAS_ARRAY 0
+#endif
 
 typedef enum { INSTANTIATED, INITIALIZATION, EVENT, STEP, TERMINATED } Mode;
 
@@ -90,7 +101,7 @@ static void reset_values(Inst *m) {
 
 static int clocked(fmi3ValueReference vr) {
 #ifdef CLOCKED
-    return vr == VR_U || vr == VR_Y || vr == VR_N;
+    return vr == VR_U || vr == VR_Y || vr == VR_N || (HAS_ARRAY && (vr == VR_G || vr == VR_GY));
 #else
     (void)vr;
     return 0;
@@ -234,8 +245,15 @@ fmi3Status fmi3Reset(fmi3Instance instance) {
     return fmi3OK;
 }
 
-/* One value of a variable as a double (the getter of each type converts). */
-static fmi3Status get_value(Inst *m, fmi3ValueReference vr, char type, double *v) {
+/* The number of values of a variable: its elements for an array, else 1 (unknown ones too). */
+static size_t n_values(fmi3ValueReference vr) {
+    return HAS_ARRAY && vr == VR_G ? N_G : HAS_ARRAY && vr == VR_GY ? N_GY : 1;
+}
+
+/* Value e of a variable as a double (the getter of each type converts). */
+static fmi3Status get_value(Inst *m, fmi3ValueReference vr, size_t e, char type, double *v) {
+    if (HAS_ARRAY && vr == VR_G && type == 'F') { *v = m->s.g[e]; return fmi3OK; }
+    if (HAS_ARRAY && vr == VR_GY && type == 'F') { *v = m->s.gy[e]; return fmi3OK; }
     switch (vr) {
     case VR_TIME: if (type == 'F') { *v = m->s.time; return fmi3OK; } break;
     case VR_U: if (type == 'F') { *v = m->s.u; return fmi3OK; } break;
@@ -257,7 +275,8 @@ static fmi3Status check_value(Inst *m, fmi3ValueReference vr, char type, double 
         logf_(m, fmi3Error, "valueReference %u: set after fmi3Terminate", vr);
         return fmi3Error;
     }
-    if ((type == 'F' && vr != VR_U && vr != VR_W && vr != VR_A) || (type == 'B' && vr != VR_ON) || type == 'I') {
+    if ((type == 'F' && vr != VR_U && vr != VR_W && vr != VR_A && !(HAS_ARRAY && vr == VR_G))
+        || (type == 'B' && vr != VR_ON) || type == 'I') {
         logf_(m, fmi3Error, "valueReference %u: no settable %s variable", vr,
               type == 'F' ? "Float64" : type == 'I' ? "Int32" : "Boolean");
         return fmi3Error;
@@ -282,17 +301,21 @@ static fmi3Status check_value(Inst *m, fmi3ValueReference vr, char type, double 
     }
 #ifdef DEFECT_CLOCKED_SET
     if (clocked(vr) && m->event_mode_used && m->mode == EVENT && !m->in_active) {
+#elif defined(DEFECT_INACTIVE_SET)
+    if (clocked(vr) && m->event_mode_used && m->mode != EVENT) {
 #else
     if (clocked(vr) && m->event_mode_used && !(m->mode == EVENT && m->in_active)) {
 #endif
-        logf_(m, fmi3Error, "u: clocked by inClock, settable only in Event Mode while inClock is active");
+        logf_(m, fmi3Error, "%s: clocked by inClock, settable only in Event Mode while inClock is active",
+              vr == VR_U ? "u" : "g");
         return fmi3Error;
     }
     return fmi3OK;
 }
 
-static void apply_value(Inst *m, fmi3ValueReference vr, double v) {
-    if (vr == VR_U) m->s.u = v;
+static void apply_value(Inst *m, fmi3ValueReference vr, size_t e, double v) {
+    if (HAS_ARRAY && vr == VR_G) m->s.g[e] = v;
+    else if (vr == VR_U) m->s.u = v;
 #ifdef DEFECT_FEEDTHROUGH
     else if (vr == VR_W) m->s.w = v, m->s.y = m->s.z + v;
 #else
@@ -302,35 +325,49 @@ static void apply_value(Inst *m, fmi3ValueReference vr, double v) {
     else if (vr == VR_ON) m->s.on = v != 0.0;
 }
 
+/* 1 (logged) unless nValues is the number of values of the value references (arrays: their elements). */
+static int short_arrays(Inst *m, const char *function, const fmi3ValueReference vr[], size_t nvr,
+                        const void *values, size_t nValues) {
+    size_t i, n = 0;
+    if (!nvr) return 0;
+    if (!vr || !values) {
+        logf_(m, fmi3Error, "%s: NULL arrays", function);
+        return 1;
+    }
+    for (i = 0; i < nvr; i++) n += n_values(vr[i]);
+    if (nValues != n) {
+        logf_(m, fmi3Error, "%s: nValues = %zu, but the value references have %zu values", function, nValues, n);
+        return 1;
+    }
+    return 0;
+}
+
 #define GETTER(NAME, CTYPE, TAG)                                                                              \
     fmi3Status NAME(fmi3Instance instance, const fmi3ValueReference vr[], size_t nvr, CTYPE values[],         \
                     size_t nValues) {                                                                         \
-        size_t i;                                                                                             \
+        size_t i, e, j = 0;                                                                                   \
         double v;                                                                                             \
         INST;                                                                                                 \
-        if (nvr && (!vr || !values || nValues < nvr)) {                                                       \
-            logf_(m, fmi3Error, #NAME ": NULL or short arrays");                                              \
-            return fmi3Error;                                                                                 \
-        }                                                                                                     \
-        for (i = 0; i < nvr; i++) {                                                                           \
-            if (get_value(m, vr[i], TAG, &v) != fmi3OK) return fmi3Error;                                     \
-            values[i] = (CTYPE)v;                                                                             \
-        }                                                                                                     \
+        if (short_arrays(m, #NAME, vr, nvr, values, nValues)) return fmi3Error;                               \
+        for (i = 0; i < nvr; i++)                                                                             \
+            for (e = 0; e < n_values(vr[i]); e++) {                                                           \
+                if (get_value(m, vr[i], e, TAG, &v) != fmi3OK) return fmi3Error;                              \
+                values[j++] = (CTYPE)v;                                                                       \
+            }                                                                                                 \
         return fmi3OK;                                                                                        \
     }
 
 #define SETTER(NAME, CTYPE, TAG)                                                                              \
     fmi3Status NAME(fmi3Instance instance, const fmi3ValueReference vr[], size_t nvr, const CTYPE values[],   \
                     size_t nValues) {                                                                         \
-        size_t i;                                                                                             \
+        size_t i, e, j = 0;                                                                                   \
         INST;                                                                                                 \
-        if (nvr && (!vr || !values || nValues < nvr)) {                                                       \
-            logf_(m, fmi3Error, #NAME ": NULL or short arrays");                                              \
-            return fmi3Error;                                                                                 \
-        }                                                                                                     \
+        if (short_arrays(m, #NAME, vr, nvr, values, nValues)) return fmi3Error;                               \
         for (i = 0; i < nvr; i++)                                                                             \
-            if (check_value(m, vr[i], TAG, (double)values[i]) != fmi3OK) return fmi3Error;                    \
-        for (i = 0; i < nvr; i++) apply_value(m, vr[i], (double)values[i]);                                   \
+            for (e = 0; e < n_values(vr[i]); e++)                                                             \
+                if (check_value(m, vr[i], TAG, (double)values[j++]) != fmi3OK) return fmi3Error;              \
+        for (i = 0, j = 0; i < nvr; i++)                                                                      \
+            for (e = 0; e < n_values(vr[i]); e++) apply_value(m, vr[i], e, (double)values[j++]);              \
         return fmi3OK;                                                                                        \
     }
 
@@ -365,7 +402,33 @@ UNSUPPORTED_TYPE(Int16, fmi3Int16)
 UNSUPPORTED_TYPE(UInt16, fmi3UInt16)
 UNSUPPORTED_TYPE(UInt32, fmi3UInt32)
 UNSUPPORTED_TYPE(Int64, fmi3Int64)
+#ifdef WITH_ARRAY
+fmi3Status fmi3GetUInt64(fmi3Instance instance, const fmi3ValueReference vr[], size_t nvr, fmi3UInt64 values[],
+                         size_t nValues) {
+    size_t i;
+    INST;
+    if (short_arrays(m, "fmi3GetUInt64", vr, nvr, values, nValues)) return fmi3Error;
+    for (i = 0; i < nvr; i++) {
+        if (vr[i] != VR_K) {
+            logf_(m, fmi3Error, "valueReference %u: no UInt64 variable", vr[i]);
+            return fmi3Error;
+        }
+        values[i] = N_G;
+    }
+    return fmi3OK;
+}
+
+fmi3Status fmi3SetUInt64(fmi3Instance instance, const fmi3ValueReference vr[], size_t nvr, const fmi3UInt64 values[],
+                         size_t nValues) {
+    INST;
+    (void)vr; (void)values; (void)nValues;
+    if (!nvr) return fmi3OK;
+    logf_(m, fmi3Error, "fmi3SetUInt64: k is a fixed structural parameter (3), set by no importer");
+    return fmi3Error;
+}
+#else
 UNSUPPORTED_TYPE(UInt64, fmi3UInt64)
+#endif
 UNSUPPORTED_TYPE(String, fmi3String)
 
 fmi3Status fmi3GetBinary(fmi3Instance instance, const fmi3ValueReference vr[], size_t nvr, size_t valueSizes[],
@@ -444,6 +507,9 @@ static void save(const Inst *m, State *st) {
     st->s = m->s;
 #ifdef DEFECT_STATE
     st->s.z = 0.0; /* the filter state is lost: restoring it changes the outputs */
+#endif
+#ifdef DEFECT_ARRAY_STATE
+    st->s.gy[1] = 0.0; /* one element of the array state is lost */
 #endif
 }
 
