@@ -6,8 +6,8 @@
   input (fmi/crosscheck.py: sampled on the communication grid, where fmusim's linear interpolation hands
   the FMU the rows, to an ulp: ``x0 + (t - t0) (x1 - x0) / (t1 - t0)`` at ``t = t1``) against the
   Cross-Check reference of the core, to 1e-14 of each signal's largest magnitude (fmusim writes
-  ``%.16g``); and B with ``--event-mode-used``, where fmusim never activates a clock, so the controllers
-  never tick.
+  ``%.16g``); and B with ``--event-mode-used``, where fmusim sets the clocked inputs in Step Mode and never
+  activates a clock: B refuses the inputs (FMI 3.0 §2.2.8) and fmusim stops.
 * OMSimulator (acb56d9) at ``FRACIMP_OMSIMULATOR``: A alone, its inputs fed by the SSP table components
   :func:`fracimp_fmu.cosim.export.to_ssp` writes, and the paper's loops through an SSP against our master.
   OMSimulator's time is a float it accumulates (``time + stepSize``, SystemWC.cpp), so its communication
@@ -128,16 +128,13 @@ def test_fmusim_runs_each_fmu_as_its_core(kind, builds, crosscheck, request, tmp
 
 
 @needs_fmusim
-def test_fmusim_event_mode_used_never_ticks_b(builds, crosscheck, tmp_path):
+def test_fmusim_event_mode_used_sets_clocked_inputs_b_refuses(builds, crosscheck, tmp_path):
     for name, fmu in builds["B"].items():
         csv, reference, step = crosscheck[name]
-        code, log, got = _fmusim(fmu, csv, step, tmp_path / f"{name}.csv", "--event-mode-used")
-        assert code == 0, (name, log)
-        # fmusim enters Event Mode after every step (each row of the CSV changes a clocked input) and
-        # records before and after it, but sets no clock: no tick, the outputs keep their start values
-        assert len(got) == 2 * len(reference) - 1
-        for n in reference.dtype.names[1:]:
-            assert np.all(got[n] == reference[n][0]) and np.ptp(reference[n]) > 0, (name, n)
+        code, log, _ = _fmusim(fmu, csv, step, tmp_path / f"{name}.csv", "--event-mode-used")
+        # fmusim sets the CSV's inputs in Step Mode and never calls fmi3SetClock; B refuses a clocked input
+        # set while its clock is not active (FMI 3.0 §2.2.8), and fmusim stops
+        assert code != 0 and "is clocked by inClock" in log and "not in Step Mode; nothing was set" in log, (name, log)
     csv, reference, step = crosscheck["MotorPlant"]
     code, log, _ = _fmusim(builds["A"]["MotorPlant"], csv, step, tmp_path / "plant.csv", "--event-mode-used")
     assert code != 0 and "eventModeUsed = true, but MotorPlant has no Event Mode" in log
