@@ -178,6 +178,8 @@ def _clocked_set_cases(facts, clocks):
     """A clocked input set with eventModeUsed = true where its clock is not active, each must be refused
     (FMI 3.0 §2.2.8): in Step Mode after a step, and in an Event Mode at ``t0 + h`` in which only the other
     periodic input clocks ``clocks`` (``[(vr, interval, shift)]``) ticking then are activated."""
+    from .host3 import on_grid
+
     t0, h = facts.t0, facts.h
     cases = []
     for v in facts.variables:
@@ -187,7 +189,7 @@ def _clocked_set_cases(facts, clocks):
         value = start + 1.0 if v["type"] == "Real" else start + 1
         own = {int(vr) for vr in v["typed"]["clocks"].split()}
         others = [vr for vr, interval, shift in clocks if vr not in own and interval
-                  and _ticks_at(h - shift, interval)]
+                  and on_grid(h - shift, interval)]
         names = ", ".join(facts.clock_names[vr] for vr in others) or "no clock"
         mine = ", ".join(facts.clock_names.get(vr, str(vr)) for vr in sorted(own))
         setting = ["set_vr", v["fmi_type"], v["vr"], value]
@@ -198,12 +200,6 @@ def _clocked_set_cases(facts, clocks):
                           "label": f"clocked input {v['name']} set {where}{_EVENT}", "actions": actions,
                           "offending": len(actions) - 2, "beyond": _CLOCKED_SET, "section": _FMI3 + "§2.2.8"})
     return cases
-
-
-def _ticks_at(dt, interval):
-    """True when a periodic clock of ``interval`` ticks ``dt`` after its first tick."""
-    j = round(dt / interval)
-    return j >= 0 and abs(dt - j * interval) <= 1e-9 * interval
 
 
 def groups3(root, reference=None):

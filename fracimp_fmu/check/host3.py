@@ -29,7 +29,7 @@ from .dynamic import ProbeError
 from .host import STATUS, Messages
 
 __all__ = ["API", "COMPARED", "ENDED", "FUNCTIONS", "INSTANTIATE", "REAL", "STANDARD", "STATUS", "Instance", "Log",
-           "fmi_name", "identify", "library_path", "load", "n_values", "start_values"]
+           "fmi_name", "identify", "library_path", "load", "n_values", "on_grid", "start_values"]
 
 API = "fmi3"
 INSTANTIATE = "fmi3InstantiateCoSimulation"
@@ -235,7 +235,7 @@ class Instance:
 
     def _tick(self, t):
         """The Event Mode at ``t`` when a clock ticks then; the worst status."""
-        ticking = [c[0] for c in self.clocks if c[1] and _on_grid(t - self.t0 - c[2], c[1])]
+        ticking = [c[0] for c in self.clocks if c[1] and on_grid(t - self.t0 - c[2], c[1])]
         if not ticking and not self.need_event:
             return 0 if not self.in_event else self._leave()
         status = 0 if self.in_event else self.call("enterEventMode")[0]
@@ -298,7 +298,7 @@ class Instance:
         for _, interval, shift in self.clocks:
             if interval:
                 j = (t - self.t0 - shift) / interval
-                h = min(h, self.t0 + shift + (round(j) + 1 if _on_grid(t - self.t0 - shift, interval)
+                h = min(h, self.t0 + shift + (round(j) + 1 if on_grid(t - self.t0 - shift, interval)
                                               else math.ceil(j)) * interval - t)
         return h
 
@@ -308,6 +308,7 @@ class Instance:
             self.fmu.freeInstance()
 
 
-def _on_grid(dt, interval):
+def on_grid(dt, interval):
+    """True when a periodic clock of ``interval`` [s] ticks ``dt`` after its first tick."""
     j = round(dt / interval)
     return j >= 0 and abs(dt - j * interval) <= 1e-6 * interval
