@@ -7,6 +7,7 @@ running the felt-impedance loop, which gives the library's loop of the cores (co
 bit; the modelDescription against the FMI 3.0 standalone build's. The FMUs run in child processes.
 """
 
+import json
 import math
 import shutil
 import subprocess
@@ -77,11 +78,15 @@ def test_fmpy_validates_and_simulates_them(side_by_side):
     assert side_by_side["simulate"]["same_as_fmi2"]
 
 
-def test_fracimp_check_passes_them(fmi3):
+def test_fracimp_check_passes_them(fmi3, tmp_path):
+    """... as ours: the tick contract is checked on all three (the plant's as exact integration)."""
     for name in NAMES:
-        done = subprocess.run([sys.executable, "-m", "fracimp_fmu.cli", "check", str(fmi3[name])],
-                              capture_output=True, text=True, timeout=600)
+        report = tmp_path / f"{name}.json"
+        done = subprocess.run([sys.executable, "-m", "fracimp_fmu.cli", "check", str(fmi3[name]), "--json",
+                               str(report)], capture_output=True, text=True, timeout=600)
         assert done.returncode == 0, done.stdout[-3000:] + done.stderr[-3000:]
+        findings = json.loads(report.read_text())["fmus"][0]["findings"]
+        assert {f["outcome"] for f in findings if f["rule"] == "dynamic.tick-contract"} == {"pass"}, name
 
 
 def _unzipped(fmu, where):

@@ -156,8 +156,10 @@ def _clock_ticks(clocks):
 
 
 def _is_ours3(root):
-    """An FMI 3.0 FMU of ``fracimp build --standalone --fmi-version 3`` (its generationTool)."""
-    return re.fullmatch(r"fracimp-fmu \S+ \(standalone\)", root.get("generationTool", "")) is not None
+    """An FMI 3.0 FMU of ``fracimp build --fmi-version 3``: standalone (its generationTool) or pythonfmu (its
+    ``Annotation`` of type fracimp-fmu)."""
+    return (re.fullmatch(r"fracimp-fmu \S+ \(standalone\)", root.get("generationTool", "")) is not None
+            or root.find("Annotations/Annotation[@type='fracimp-fmu']") is not None)
 
 
 _EVENT = " (eventModeUsed = true)"
