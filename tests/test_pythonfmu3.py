@@ -79,14 +79,19 @@ def test_fmpy_validates_and_simulates_them(side_by_side):
 
 
 def test_fracimp_check_passes_them(fmi3, tmp_path):
-    """... as ours: the tick contract is checked on all three (the plant's as exact integration)."""
+    """... as ours, against the Cross-Check files the build wrote (FMI 3.0 layout), the tick contract checked
+    on all three (the plant's as exact integration)."""
+    reference = fmi3["MotorPlant"].parent / "cross-check"
+    assert sorted(p.name for p in reference.glob("fmus/3.0/cs/x86_64-linux/fracimp-fmu/*/*")) == sorted(NAMES)
     for name in NAMES:
         report = tmp_path / f"{name}.json"
         done = subprocess.run([sys.executable, "-m", "fracimp_fmu.cli", "check", str(fmi3[name]), "--json",
-                               str(report)], capture_output=True, text=True, timeout=600)
+                               str(report), "--reference", str(reference)], capture_output=True, text=True,
+                              timeout=600)
         assert done.returncode == 0, done.stdout[-3000:] + done.stderr[-3000:]
         findings = json.loads(report.read_text())["fmus"][0]["findings"]
-        assert {f["outcome"] for f in findings if f["rule"] == "dynamic.tick-contract"} == {"pass"}, name
+        for rule in ("dynamic.tick-contract", "crosscheck"):
+            assert {f["outcome"] for f in findings if f["rule"] == rule} == {"pass"}, (name, rule)
 
 
 def _unzipped(fmu, where):

@@ -239,7 +239,7 @@ def build_fmus(out_dir=DEFAULT_OUT, names=FMU_NAMES, scripts_dir=SCRIPTS_DIR, pr
 
     ``progress`` (callable taking a line of text) reports each FMU and its build time; ``starts``
     (``{model: {parameter: value}}``, :func:`.overrides.parse_overrides`) are baked start values;
-    ``fmi_version`` 3: the FMI 3.0 FMUs (:mod:`.build3`; no cross-check files).
+    ``fmi_version`` 3: the FMI 3.0 FMUs (:mod:`.build3`), their cross-check files in the FMI 3.0 layout.
     """
     from .build3 import build_fmu3
 
@@ -255,12 +255,10 @@ def build_fmus(out_dir=DEFAULT_OUT, names=FMU_NAMES, scripts_dir=SCRIPTS_DIR, pr
         if progress:
             baked = ", ".join(f"{k}={v!r}" for k, v in starts.get(name, {}).items())
             progress(f"built {paths[-1]} in {time.perf_counter() - t:.1f} s" + (f" (baked: {baked})" if baked else ""))
-    if fmi_version == 3:
-        return paths
     # FMI Cross-Check artefacts (reference results of the library cores): see .crosscheck
     from .crosscheck import write_crosscheck
 
-    for folder in write_crosscheck(paths, out_dir, scripts_dir, starts=starts):
+    for folder in write_crosscheck(paths, out_dir, scripts_dir, starts=starts, fmi_version=fmi_version):
         if progress:
             progress(f"wrote cross-check files {folder}")
     return paths
