@@ -2,13 +2,13 @@
 
 * fmusim (Reference-FMUs, the commit before 7b3fc08 "Remove fmusim"; one binary loads FMI 2.0 and 3.0 FMUs)
   at ``FRACIMP_FMUSIM``: the FMI 3.0 standalone builds A and B (B instantiated with eventModeUsed = false,
-  so it ticks by itself), the FMI 2.0 standalone and pythonfmu builds, each alone with the Cross-Check
+  so it ticks by itself), the pythonfmu FMI 3.0 build (A), the FMI 2.0 standalone and pythonfmu builds, each alone with the Cross-Check
   input (fmi/crosscheck.py: sampled on the communication grid, where fmusim's linear interpolation hands
   the FMU the rows, to an ulp: ``x0 + (t - t0) (x1 - x0) / (t1 - t0)`` at ``t = t1``) against the
   Cross-Check reference of the core, to 1e-14 of each signal's largest magnitude (fmusim writes
   ``%.16g``); and B with ``--event-mode-used``, where fmusim sets the clocked inputs in Step Mode and never
   activates a clock: B refuses the inputs (FMI 3.0 §2.2.8) and fmusim stops.
-* OMSimulator (acb56d9) at ``FRACIMP_OMSIMULATOR``: A alone, its inputs fed by the SSP table components
+* OMSimulator (acb56d9) at ``FRACIMP_OMSIMULATOR``: A (standalone and pythonfmu) alone, its inputs fed by the SSP table components
   :func:`fracimp_fmu.cosim.export.to_ssp` writes, and the paper's loops through an SSP against our master.
   OMSimulator's time is a float it accumulates (``time + stepSize``, SystemWC.cpp), so its communication
   points drift from ``k h`` (by 1.4e-16 s after 400 steps) and its step sizes vary in the last bits: the
@@ -44,7 +44,7 @@ from fmpy.util import read_csv
 from fracimp_fmu.cosim import Signal, System, run_system
 from fracimp_fmu.cosim.export import to_ssp
 from fracimp_fmu.cosim.system import system_from_dict
-from fracimp_fmu.fmi.build import SCRIPTS_DIR, load_slave_class
+from fracimp_fmu.fmi.build import SCRIPTS_DIR, build_fmus, load_slave_class
 from fracimp_fmu.fmi.crosscheck import STOP_TIME, reference_run
 from fracimp_fmu.fmi.standalone import build_standalone
 
@@ -87,11 +87,20 @@ def crosscheck(tmp_path_factory):
     return runs
 
 
+@pytest.fixture(scope="module")
+def pythonfmu3(tmp_path_factory):
+    """The pythonfmu FMUs as FMI 3.0 (``fracimp build --fmi-version 3``)."""
+    return {p.stem: p for p in build_fmus(tmp_path_factory.mktemp("pythonfmu3"), NAMES, fmi_version=3)}
+
+
 def _paths(kind, builds, request):
-    """model -> FMU of the build ``kind``; the pythonfmu FMUs (conftest ``fmus``) are built only when asked."""
+    """model -> FMU of the build ``kind``; the pythonfmu FMUs (conftest ``fmus``; FMI 3.0: ``pythonfmu3``) are
+    built only when asked."""
     if kind == "pythonfmu":
         fmus = request.getfixturevalue("fmus")
         return {n: fmus[n] for n in NAMES}
+    if kind == "pythonfmu3":
+        return request.getfixturevalue("pythonfmu3")
     return builds[kind]
 
 
@@ -114,7 +123,7 @@ def _relative(got, want):
 
 
 @needs_fmusim
-@pytest.mark.parametrize("kind", ["A", "B", "2", "pythonfmu"])
+@pytest.mark.parametrize("kind", ["A", "B", "2", "pythonfmu", "pythonfmu3"])
 def test_fmusim_runs_each_fmu_as_its_core(kind, builds, crosscheck, request, tmp_path):
     paths = _paths(kind, builds, request)
     for name, fmu in paths.items():
@@ -202,8 +211,9 @@ def _ports(name):
 
 
 @needs_omsimulator
-def test_omsimulator_runs_a_alone_as_its_core(builds, crosscheck, tmp_path):
-    for name, fmu in builds["A"].items():
+@pytest.mark.parametrize("kind", ["A", "pythonfmu3"])
+def test_omsimulator_runs_a_alone_as_its_core(kind, builds, crosscheck, request, tmp_path):
+    for name, fmu in _paths(kind, builds, request).items():
         csv, reference, step = crosscheck[name]
         ins, outs = _ports(name)
         system = System(start_time=0.0, stop_time=STOP_TIME).add("fmu", fmu, step)
