@@ -273,9 +273,10 @@ def _refused(path, params, at_init=False):
 
 
 def test_the_tick_grid_is_settable_where_no_filter_depends_on_it(standalone, tmp_path):
-    """T_in (and the impedance's rate_ratio) without a fractional filter: the grid, the derivative filter
-    and the DOB's discretisations from them in C; the core's numbers (impedance bit for bit, DOB to 1e-12).
-    Values that need a fit are still refused with the rebuild command."""
+    """T_in and rate_ratio without a fractional filter: the grid, the derivative filter, the DOB's
+    discretisations, velocity weights and force history from them in C; the core's numbers (impedance bit
+    for bit, DOB to 1e-12; its rate_ratio alone bit for bit). Values that need a fit are still refused with
+    the rebuild command."""
     spring = build_model("FractionalImpedance", tmp_path / "spring", {"r": 1.0})
     assert _declared(spring)["T_in"] == _declared(spring)["rate_ratio"] == ("parameter", "fixed")
     params = {"T_in": 2e-3, "rate_ratio": 4, "f_d": 150.0}
@@ -292,12 +293,18 @@ def test_the_tick_grid_is_settable_where_no_filter_depends_on_it(standalone, tmp
     assert "rate_ratio/(2 T_in)" in _refused(spring, {"f_high": 600.0, "rate_ratio": 1}, at_init=True)
 
     dob = standalone["DobPowerAssist"]
-    assert (_declared(dob)["T_in"], _declared(dob)["rate_ratio"]) == (("parameter", "fixed"), ("local", "constant"))
+    assert _declared(dob)["T_in"] == _declared(dob)["rate_ratio"] == ("parameter", "fixed")
     assert "f_high is outside the allowed range (f_low, inf)" in _refused(dob, {"f_high": 0.5}, at_init=True)
     for params in ({"T_in": 2e-3}, {"T_in": 2.5e-4, "tau_q": 0.02, "M_m": 0.2, "f_low": 0.5, "order": 7}):
         got, want = _run_random(dob, control.DobPowerAssist(**params), n=400, params=params)
         assert np.all(np.abs(got - want).max(axis=0) <= 1e-12 * np.abs(want).max(axis=0)), params
-    for params in ({"K_m": 5.0}, {"q": 1.5}, {"rate_ratio": 4}):
+    for params in ({"rate_ratio": 1}, {"rate_ratio": 5}, {"rate_ratio": 64}):  # weights, history length
+        got, want = _run_random(dob, control.DobPowerAssist(**params), n=200, params=params)
+        assert np.array_equal(got, want), params
+    params = {"rate_ratio": 64, "T_in": 2e-3}
+    got, want = _run_random(dob, control.DobPowerAssist(**params), n=200, params=params)
+    assert np.all(np.abs(got - want).max(axis=0) <= 1e-12 * np.abs(want).max(axis=0)), params
+    for params in ({"K_m": 5.0}, {"q": 1.5}):
         name, value = next(iter(params.items()))
         assert f"fracimp build --standalone --set DobPowerAssist.{name}={value:g}" in _refused(dob, params)
 
@@ -314,4 +321,6 @@ def test_the_tick_grid_is_settable_where_no_filter_depends_on_it(standalone, tmp
     fitted = build_model("DobPowerAssist", tmp_path / "fitted", {"q": 1.5})
     assert _declared(fitted)["T_in"] == ("local", "constant")
     assert "--set DobPowerAssist.T_in=0.002" in _refused(fitted, {"T_in": 2e-3})
+    assert _declared(fitted)["rate_ratio"] == ("local", "constant")  # the fits run at the build's rate
+    assert "--set DobPowerAssist.rate_ratio=4" in _refused(fitted, {"rate_ratio": 4})
     assert _declared(standalone["FractionalImpedance"])["T_in"] == ("local", "constant")  # a fitted 1/s^r

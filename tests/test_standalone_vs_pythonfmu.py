@@ -77,10 +77,12 @@ def test_systems_run_the_same_on_standalone_and_pythonfmu_fmus(system_runs, syst
         assert row["bitwise"], (name, row)
 
 
-# Loops with the tick grid changed at run time on standalone FMUs built without it: (system, instance, step of
-# the instance, build parameters, parameters set at run time)
-RUNTIME_GRID = (("impedance_loop", "controller", 5e-4, {"r": 1.0}, {"T_in": 2e-3, "rate_ratio": 4, "f_d": 150.0}),
-                ("power_assist", "assist", 1e-3, {}, {"T_in": 2e-3, "tau_q": 0.02}))
+# Loops with the tick grid changed at run time on standalone FMUs built without it: (label, system, instance,
+# step of the instance, build parameters, parameters set at run time)
+RUNTIME_GRID = (("impedance_loop", "impedance_loop", "controller", 5e-4, {"r": 1.0},
+                 {"T_in": 2e-3, "rate_ratio": 4, "f_d": 150.0}),
+                ("power_assist", "power_assist", "assist", 1e-3, {}, {"T_in": 2e-3, "tau_q": 0.02}),
+                ("power_assist_rate_ratio", "power_assist", "assist", 2.5e-4, {}, {"rate_ratio": 8}))
 
 
 @pytest.fixture(scope="module")
@@ -91,24 +93,24 @@ def runtime_grid_runs(fmus, case, tmp_path_factory):
 
     out = tmp_path_factory.mktemp("standalone_grid")
     systems = {}
-    for stem, name, step, build, runtime in RUNTIME_GRID:
+    for label, stem, name, step, build, runtime in RUNTIME_GRID:
         system = load_system(ORCHESTRATION / f"{stem}.toml")
         system.stop_time = 0.5
         inst = system.instance(name)
         inst.step = step
         inst.parameters.update(build, **runtime)
-        path = out / f"{stem}.toml"
+        path = out / f"{label}.toml"
         save_system(system, path)
         spec = {"path": str(path), "fmus": {}, "parameters": {}}
         for i in system.instances:
             model = Path(i.fmu).stem
-            fmu = build_model(model, out / i.name, build if i.name == name else {})
+            fmu = build_model(model, out / label / i.name, build if i.name == name else {})
             settable = {v.name for v in read_model_description(str(fmu)).modelVariables
                         if v.causality == "parameter"}
             assert i.name != name or set(runtime) <= settable, settable
             spec["fmus"][i.name] = str(fmu)
             spec["parameters"][i.name] = {k: v for k, v in i.parameters.items() if k in settable}
-        systems[stem] = spec
+        systems[label] = spec
     result = case("case_standalone.py", {"systems": systems, "pythonfmu": {n: str(fmus[n]) for n in PRODUCT}})
     return result["systems"]
 
@@ -121,6 +123,7 @@ def test_a_tick_grid_set_at_run_time_runs_as_the_pythonfmu_fmus(runtime_grid_run
     table = runtime_grid_runs[system]
     assert table
     for name, row in table.items():
+        print(f"{system} {name}: max_rel {row['max_rel']:.3g}, bitwise {row['bitwise']}")
         assert row["rows"] > 100 and row["same_times"], (name, row)
         assert row["max_rel"] <= 1e-12, (name, row)
         if system == "impedance_loop":

@@ -358,7 +358,7 @@ class DobPowerAssist(MultirateCore):
         pm_phi, pm_g = self._pm_step
         n, npm = len(phi), len(pm_phi)
         qx, px = [f"qx{i}" for i in range(n)], [f"px{i}" for i in range(npm)]
-        consts = {"T_in": self.T_in, "A": self.A, "K_m": self.K_m, "m": m, "c_v": self._c_v,
+        consts = {"T_in": self.T_in, "A": self.A, "K_m": self.K_m, "rate_ratio": m, "c_v": self._c_v,
                   "q_c": c, "q_dv": d_v, "q_dF": d_F, "pm_g": pm_g,
                   **{f"q_phi{i}": row for i, row in enumerate(phi)},
                   **{f"q_gam{i}": row for i, row in enumerate(gam)},
@@ -375,13 +375,13 @@ class DobPowerAssist(MultirateCore):
             # The velocity T_in before the middle of this tick (linear interpolation of the period means):
             # the same lag at every tick, so v moves as smoothly as v_ref does (no ripple at 1/T_in).
             ("=", "v_new", "vbar[0]"), ("=", "v_old", "vbar[1]"),
-            ("=", "v", "v_new + c_v[kc[0] % m] * (v_new - v_old)"),
+            ("=", "v", "v_new + c_v[kc[0] % rate_ratio] * (v_new - v_old)"),
             ("=", "v_ref", "pm[0]"),
             ("=", "F_m", "A * (v_ref - v)"),
             # The DOB compares v with the force that caused it: v (a difference over the last input period,
             # then held) lags the tick by T_in on average, and a force acts from the tick after the one that
             # computed it, so the force enters delayed by T_in + T_fast.
-            ("=", "F_old", f"hist[{m}]"), ("shift", "hist", "F_m"),
+            ("=", "F_old", "hist[rate_ratio]"), ("shift", "hist", "F_m"),
             *[("=", qx[i], f"qi[{i}]") for i in range(n)],
             # mean of Q_int (P_n^-1 v - F_m) over this tick
             ("=", "e", f"{dot([f'q_c[{i}]' for i in range(n)], qx)} + (q_dv * v + q_dF * F_old)"),
@@ -394,7 +394,7 @@ class DobPowerAssist(MultirateCore):
             states["acc"] = ("e_mean", 2, "float")
             states.update(self._qf.states())
             consts.update(self._qf.consts())
-            body += [("if", "sample", [("=", "acc[1]", "acc[0] / m"), ("=", "acc[0]", "0.0")], []),
+            body += [("if", "sample", [("=", "acc[1]", "acc[0] / rate_ratio"), ("=", "acc[0]", "0.0")], []),
                      ("=", "acc[0]", "acc[0] + e"),
                      *self._qf.statements("sample", "acc[1]", "f_hat")]
         if self._int is None:

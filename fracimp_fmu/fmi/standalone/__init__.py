@@ -17,13 +17,14 @@ with ``clocks`` the controllers have an input clock (``T_in``) and an output clo
 Event Mode (:func:`.description.model_description3`, the header of ``c/fmi3.c``).
 
 What can change when. The fractional filters are made at build time, from the parameters given by
-``--set`` (else the defaults): the parameters they depend on, and those that size the state (the DOB's
-``rate_ratio``: its force history), are ``constant`` variables of the standalone FMU, and a host that
-tries to set one to another value gets ``fmi2Error`` with the command that rebuilds the FMU. The other
-parameters are ``fixed`` (settable until ``fmi2ExitInitializationMode``), checked against the cores'
-ranges in C; what is closed-form is computed in C from them at initialisation (``Model.derived``: the
-derivative filter, the DOB's exact discretisations of Q and P_M, Grünwald-Letnikov weights), so that the
-tick grid (``T_in``, the impedance's ``rate_ratio``) is settable where no fractional filter depends on it
+``--set`` (else the defaults): the parameters they depend on are ``constant`` variables of the
+standalone FMU (a state a parameter sizes has room for its largest value: the DOB's force history), and
+a host that tries to set one to another value gets ``fmi2Error`` with the command that rebuilds the FMU.
+The other parameters are ``fixed`` (settable until ``fmi2ExitInitializationMode``), checked against the
+cores' ranges in C; what is closed-form is computed in C from them at initialisation (``Model.derived``:
+the derivative filter, the DOB's exact discretisations of Q and P_M and velocity weights,
+Grünwald-Letnikov weights), so that the tick grid (``T_in``, ``rate_ratio``) is settable where no
+fractional filter depends on it
 (:func:`tunable_parameters`; not with clocks, whose intervals are declared constant).
 """
 
@@ -38,6 +39,7 @@ import zipfile
 from dataclasses import dataclass, field
 from pathlib import Path
 
+from ...control.core import MultirateCore
 from ..build import FMU_NAMES, SCRIPTS_DIR, load_slave_class
 from ..slave import _CONTINUITY_TOL, filters_json
 from ..variables import core_variables, is_multirate
@@ -68,30 +70,37 @@ class Model:
     ``d->derived`` from its start (``{out}`` in the call); ``{p:NAME}`` stands for a parameter,
     ``{c:NAME}`` for a built-in value, ``{v:NAME}`` for either, as ``NAME`` is settable or not. At the build's own parameters the C takes the values Python
     computed (the same bits whatever the C library's order of additions). ``checks(core)``: ``(C
-    condition, message)`` pairs refused at initialisation (placeholders as above).
+    condition, message)`` pairs refused at initialisation (placeholders as above); a derived name may
+    be ``(NAME, capacity)``, a row as long as a settable parameter makes it (room for the longest).
+    ``sized(core)``: ``{state key: (parameter, capacity, length)}``, histories whose length a settable
+    ``parameter`` gives: ``capacity`` elements in the C state, ``length`` (a C expression of the
+    program's names) used; where ``parameter`` is a constant of the build, the length is the build's.
+    A derived call that reads no settable parameter is left out (its coefficients are the build's).
     """
 
     tunable: object
     derived: object = field(default=lambda core: ())
     checks: object = field(default=lambda core: ())
+    sized: object = field(default=lambda core: {})
 
 
 # The tick grid's parameters: settable where no filter depends on them, except in an FMI 3.0 build with
 # clocks (their intervals are declared constant).
 GRID = ("T_in", "rate_ratio")
+RATE_RATIO_MAX = int(next(p.max for p in MultirateCore.PARAMETERS if p.name == "rate_ratio"))
 # The band and order of the fits: settable (checked, unused) where nothing is fitted.
 FIT_BAND = ("f_low", "f_high", "order")
 
 
 def _dob_tunable(core):
-    # tau_q shapes the fitted fractional part of Q: settable only when q is an integer; T_in only when no
-    # part is fitted (the exact discretisations of Q and P_M are computed in C); K_m where P_M keeps its
-    # states: a damper (r_m = 0) or a spring that stays one (r_m = 1, K_m > 0, checked). rate_ratio sizes
-    # the force history (rate_ratio + 1 ticks) the tick is written for: fixed.
+    # tau_q shapes the fitted fractional part of Q: settable only when q is an integer; the tick grid
+    # only when no part is fitted (the exact discretisations of Q and P_M, the velocity weights are
+    # computed in C, the force history has room for the largest rate_ratio); K_m where P_M keeps its
+    # states: a damper (r_m = 0) or a spring that stays one (r_m = 1, K_m > 0, checked).
     from ...control.dob import needs_fit
 
     return (("A", "M_n", "B_n", "M_m", "B_m") + (("tau_q",) if core.q == int(core.q) else ())
-            + (() if needs_fit(core.parameters()) else ("T_in",) + FIT_BAND)
+            + (() if needs_fit(core.parameters()) else GRID + FIT_BAND)
             + (("K_m",) if core.r_m == 0.0 or (core.r_m == 1.0 and core.K_m > 0) else ()))
 
 
@@ -109,7 +118,13 @@ def _dob_derived(core):
     names = ["q_c", "q_dv", "q_dF", *[f"q_phi{i}" for i in range(n)], *[f"q_gam{i}" for i in range(n)],
              *[f"pm_phi{i}" for i in range(m)], "pm_g"]
     return ((f"fracimp_dob_coefficients({{v:M_n}}, {{v:B_n}}, {{v:tau_q}}, {n}, {{v:M_m}}, {{v:B_m}}, {{v:K_m}}, "
-             f"{{c:r_m}}, {{v:T_in}} / {{v:rate_ratio}}, {{out}})", names),)
+             f"{{c:r_m}}, {{v:T_in}} / {{v:rate_ratio}}, {{out}})", names),
+            ("fracimp_velocity_weights({v:rate_ratio}, {out})", (("c_v", RATE_RATIO_MAX),)))
+
+
+def _dob_sized(core):
+    # the force history: rate_ratio + 1 ticks
+    return {"F_hist": ("rate_ratio", RATE_RATIO_MAX + 1, "rate_ratio + 1")}
 
 
 # Upper bounds that depend on other parameters: (the parameter, the bound at the build's value); where
@@ -159,7 +174,7 @@ def _impedance_checks(core):
 MODELS = {
     "MotorPlant": Model(tunable=lambda core: ("M", "B", "x0", "v0")),
     "FractionalImpedance": Model(tunable=_impedance_tunable, derived=_impedance_derived, checks=_impedance_checks),
-    "DobPowerAssist": Model(tunable=_dob_tunable, derived=_dob_derived, checks=_dob_checks),
+    "DobPowerAssist": Model(tunable=_dob_tunable, derived=_dob_derived, checks=_dob_checks, sized=_dob_sized),
 }
 
 
@@ -207,8 +222,10 @@ def _core(name, params):
     return slave, slave.core(**params)
 
 
-def _state_layout(core):
-    """Offsets of a core's state keys in ``d->fs`` (floats) and ``d->is`` (counters; ``k`` first)."""
+def _state_layout(core, capacity=None):
+    """Offsets of a core's state keys in ``d->fs`` (floats) and ``d->is`` (counters; ``k`` first); a key
+    in ``capacity`` (key -> length) takes that many elements (its largest length at any settable value)."""
+    capacity = capacity or {}
     ints = [key for key in core.state if key in getattr(core, "INTEGER_STATE", ())]
     ints.sort(key=lambda key: key != "k")
     floats = [key for key in core.state if key not in ints and key not in ("u", "y")]
@@ -218,7 +235,7 @@ def _state_layout(core):
         ni += len(core.state[key])
     for key in floats:
         offsets[key] = f"d->fs + {nf}"
-        nf += len(core.state[key])
+        nf += capacity.get(key, len(core.state[key]))
     return offsets, nf, ni
 
 
@@ -235,26 +252,29 @@ def generate_sources(name, params=None, fmi_version=2, clocks=False):
     variables = core_variables(slave.core)
     values = {p.name: getattr(core, p.name) for p in slave.core.PARAMETERS}
     program = core.program() if not multirate else core.tick_program()
-    offsets, nf, ni = _state_layout(core)
-
     tunable = tunable_parameters(name, core, clocks and multirate)
     param_index = {n: i for i, n in enumerate(tunable)}
+    sized = {key: spec for key, spec in MODELS[name].sized(core).items() if spec[0] in param_index}
+    offsets, nf, ni = _state_layout(core, {key: capacity for key, (_, capacity, _) in sized.items()})
     # {v:NAME}: the parameter where it is settable, else the build's value
     settable = lambda text: re.sub(r"\{v:(\w+)\}", lambda m: "{%s:%s}" % ("p" if m.group(1) in param_index else "c",
                                                                           m.group(1)), text)
     derived_index, calls, file_consts = {}, [], []
     size = lambda value: len(value) if isinstance(value, (list, tuple)) else 1
+    n_derived = 0
     for g, (call, names) in enumerate(spec.derived(core)):
         call = settable(call)
-        start = sum(size(program.consts[n]) for n in derived_index)
-        offset = start
-        baked = []
-        for n in names:
-            derived_index[n] = offset
-            value = program.consts[n]
-            baked += list(value) if isinstance(value, (list, tuple)) else [value]
-            offset += size(value)
         used_params = sorted(set(re.findall(r"\{p:(\w+)\}", call)), key=param_index.get)
+        if not used_params:  # nothing it reads is settable: its coefficients stay the build's
+            continue
+        start, baked = n_derived, []
+        for n in names:  # NAME, or (NAME, capacity): a row that a settable parameter sizes
+            n, capacity = n if isinstance(n, tuple) else (n, size(program.consts[n]))
+            derived_index[n] = n_derived
+            value = program.consts[n]
+            value = list(value) if isinstance(value, (list, tuple)) else [value]
+            baked += value + [0.0] * (capacity - len(value))
+            n_derived += capacity
         text = re.sub(r"\{p:(\w+)\}", lambda m: f"d->params[{param_index[m.group(1)]}]", call)
         text = re.sub(r"\{c:(\w+)\}", lambda m: c_double(getattr(core, m.group(1))), text)
         same = " && ".join(f"d->params[{param_index[p]}] == {c_double(values[p])}" for p in used_params)
@@ -275,7 +295,9 @@ def generate_sources(name, params=None, fmi_version=2, clocks=False):
         if cname not in used:
             continue
         if cname in param_index:
-            runtime[cname] = f"d->params[{param_index[cname]}]"
+            runtime[cname] = (("const int64_t", f"(int64_t)d->params[{param_index[cname]}]")
+                              if isinstance(value, int) and not isinstance(value, bool)
+                              else f"d->params[{param_index[cname]}]")
         elif cname in derived_index:
             runtime[cname] = (("const double *const", f"d->derived + {derived_index[cname]}")
                               if isinstance(value, (list, tuple)) else f"d->derived[{derived_index[cname]}]")
@@ -331,7 +353,8 @@ def generate_sources(name, params=None, fmi_version=2, clocks=False):
         reset = [c_function(rp, "static void reset_program(ModelData *d, double *y)", states,
                             {c: f"d->params[{param_index[c]}]" for c in rp.consts}, "y"),
                  "void fracimp_reset_state(ModelData *d) {", "    reset_program(d, d->outputs);", "}"]
-    step = c_function(program, signature, states, runtime, "y")
+    lengths = {alias: sized[key][2] for alias, (key, _, _) in program.states.items() if key in sized}
+    step = c_function(program, signature, states, runtime, "y", lengths)
     lines = [
         f"/* {name}: generated by fracimp-fmu from the core's tick description; do not edit. */",
         "#include <math.h>", "#include <stdio.h>", "#include <string.h>", '#include "fracimp_model.h"',
@@ -350,7 +373,7 @@ def generate_sources(name, params=None, fmi_version=2, clocks=False):
               "#define MODEL_GUID FRACIMP_GUID",
               f"#define N_INPUTS {len(slave.core.INPUTS)}", f"#define N_OUTPUTS {len(slave.core.OUTPUTS)}",
               f"#define N_PARAMS {len(tunable)}", f"#define N_FSTATE {nf}", f"#define N_ISTATE {ni}",
-              f"#define N_DERIVED {sum(size(program.consts[n]) for n in derived_index)}", f"#define MULTIRATE {int(multirate)}"]
+              f"#define N_DERIVED {n_derived}", f"#define MULTIRATE {int(multirate)}"]
     if multirate:
         from ...control import ticks
 

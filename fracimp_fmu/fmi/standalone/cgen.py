@@ -76,7 +76,9 @@ def _lines(body, lengths, indent):
             n = lengths[alias]
             out.append(f"{pad}{{")
             out.append(f"{pad}    const double shifted_in = {expr};")
-            if n > 1:
+            if isinstance(n, str):  # a length known at run time
+                out.append(f"{pad}    memmove({alias} + 1, {alias}, (size_t)({n} - 1) * sizeof {alias}[0]);")
+            elif n > 1:
                 out.append(f"{pad}    memmove({alias} + 1, {alias}, {n - 1} * sizeof {alias}[0]);")
             out.append(f"{pad}    {alias}[0] = shifted_in;")
             out.append(f"{pad}}}")
@@ -95,7 +97,7 @@ def _lines(body, lengths, indent):
     return out
 
 
-def c_function(program, signature, states, consts, outputs):
+def c_function(program, signature, states, consts, outputs, lengths=None):
     """C text of ``program`` as the function ``signature``.
 
     Parameters
@@ -112,14 +114,17 @@ def c_function(program, signature, states, consts, outputs):
         be declared at file scope (:func:`c_array`, :func:`c_double`).
     outputs : str
         C array the results are written to (``"y"``).
+    lengths : dict, optional
+        alias -> C expression of a history's length where it is known at run time only (its shifts
+        move that many elements; the array behind ``states[alias]`` has room for the longest).
     """
     used = used_names(program)
     consts = {name: expr for name, expr in consts.items() if name in used}
     body = [f"{signature} {{"]
-    lengths = {alias: spec[1] for alias, spec in program.states.items()}
-    for alias, (key, n, kind) in program.states.items():
+    lengths = {alias: spec[1] for alias, spec in program.states.items()} | dict(lengths or {})
+    for alias, (key, _, kind) in program.states.items():
         ctype = "int64_t" if kind == "int" else "double"
-        body.append(f"    {ctype} *const {alias} = {states[alias]}; /* {key}[{n}] */")
+        body.append(f"    {ctype} *const {alias} = {states[alias]}; /* {key}[{lengths[alias]}] */")
     for name, expr in consts.items():
         ctype, expr = expr if isinstance(expr, tuple) else ("const double", expr)
         body.append(f"    {ctype} {name} = {expr};")

@@ -139,3 +139,8 @@ void fracimp_gl_integrator(double r, double T, int L, double *out) {
     for (j = 1; j <= L; j++) out[j] = out[j - 1] * (1.0 - (s + 1.0) / j);
     out[L + 1] = pow(T, -s);
 }
+
+void fracimp_velocity_weights(double m, double *out) {
+    int p;
+    for (p = 0; p < m; p++) out[p] = (2.0 * p + 1.0 - m) / (2.0 * m);
+}

@@ -8,8 +8,6 @@
  * (den[1], den[2], the rows s H and s^2 H of num, and the DC value 1 + (a1 + a2)). */
 void fracimp_derivative_filter(double f_d, double T, double *out);
 
-#endif
-
 /* control.dob: DobPowerAssist._build_q and _build_model for n = floor(q) lags, P_M with a spring when
  * K_m > 0 and r_m = 1 (else K_m adds to the damping when r_m = 0), ZOH at the fast tick h (_zoh, _expm):
  * out = {q_c[n], q_dv, q_dF, q_phi[n][n], q_gam[n][2], pm_phi[m][m], pm_g[m]} with m = 2 with a spring,
@@ -23,3 +21,8 @@ void fracimp_dob_coefficients(double M_n, double B_n, double tau, int n, double 
  * scale} with w_j = w_(j-1) (1 - (1 - r)/j) (gl_weights(-r, L), a running product as numpy's cumprod),
  * scale = T^r. */
 void fracimp_gl_integrator(double r, double T, int L, double *out);
+
+/* control.dob.velocity_weights(m): out[p] = (2 p + 1 - m) / (2 m), p = 0 .. m - 1 (m an integer). */
+void fracimp_velocity_weights(double m, double *out);
+
+#endif
