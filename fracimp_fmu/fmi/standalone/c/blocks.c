@@ -1,4 +1,6 @@
 /* Numerical building blocks: see blocks.h. */
+#include "fracimp_model.h" /* first: no contraction into fused multiply-adds */
+
 #include <math.h>
 #include <stddef.h>
 

@@ -12,6 +12,16 @@
 #ifndef FRACIMP_MODEL_H
 #define FRACIMP_MODEL_H
 
+/* No contraction of a * b + c into a fused multiply-add: every source includes this header before its
+ * code, so that the C keeps each rounding of the Python cores (the same bits). C99's pragma; GCC ignores
+ * it (and contracts in its GNU modes), so GCC gets its own. Not enough against -ffp-contract=fast
+ * (Clang's overrides the pragma): build without it. */
+#if defined(__GNUC__) && !defined(__clang__)
+#pragma GCC optimize("fp-contract=off")
+#else
+#pragma STDC FP_CONTRACT OFF
+#endif
+
 #include <stddef.h>
 #include <stdint.h>
 #include "model_config.h"
