@@ -223,16 +223,32 @@ def test_fracimp_check_with_the_cross_check_passes(tmp_path):
 
 
 def test_a_grunwald_letnikov_build_computes_its_filter_for_any_fractional_r_in_c(tmp_path):
-    """``--set FractionalImpedance.method=gl``: r stays settable, the weights are made in C (bit for bit);
-    r = 0 or 1 (no fractional filter) is refused at initialisation with the rebuild command."""
+    """``--set FractionalImpedance.method=gl``: r stays settable, the weights are made in C (bit for bit),
+    and ``filter_coefficients`` is the text the core gives of the filter in use (the build's before
+    initialisation); r = 0 or 1 (no fractional filter) is refused at initialisation with the rebuild
+    command."""
+    from fracimp_fmu.fmi.slave import filters_json
+
     path = build_model("FractionalImpedance", tmp_path, {"method": "gl"})
     md = read_model_description(str(path))
     r = next(v for v in md.modelVariables if v.name == "r")
+    text = next(v for v in md.modelVariables if v.name == "filter_coefficients").valueReference
     assert (r.causality, r.variability) == ("parameter", "fixed")
-    for value in (0.3, 1.4):
+    for value in (0.3, 1.4, 0.5, 0.123456789):
         params = {"r": value, "K_d": 300.0}
-        got, want = _run_random(path, control.FractionalImpedance(method="gl", **params), n=200, params=params)
+        core = control.FractionalImpedance(method="gl", **params)
+        got, want = _run_random(path, core, n=200, params=params)
         assert np.array_equal(got, want), value
+        _, f = _slave(path)
+        f.instantiate()
+        f.setupExperiment(startTime=0.0)
+        f.enterInitializationMode()
+        f.setReal([r.valueReference], [value])
+        before = f.getString([text])[0].decode()
+        f.exitInitializationMode()
+        assert f.getString([text])[0].decode() == filters_json(core), value
+        assert before == filters_json(control.FractionalImpedance(method="gl"))  # not prepared yet
+        f.freeInstance()
     from fmpy.fmi1 import FMICallException
 
     _, f = _slave(path)

@@ -1,7 +1,7 @@
 """The standalone FMUs' sources under other C compilers: Clang (C99, pedantic, warnings as errors) and TCC
 build them, and the closed loop of tests/winhost/loop.c gives the GCC build's values bit for bit, also
 with fused multiply-adds available (``-march=haswell`` on a CPU that has them): the sources turn
-contraction off (``fracimp_model.h``), and without that pragma the FMA build's loop differs.
+contraction off (``fracimp_fp.h``), and without that pragma the FMA build's loop differs.
 
 Not covered: ``clang -ffp-contract=fast`` overrides the pragma (it contracts anyway), so the sources are
 not to be built with it. Compilers that are missing skip (`.ci/run` installs clang and tcc where it can).
@@ -92,7 +92,7 @@ def test_without_the_pragma_an_fma_build_differs(unpacked, tmp_path):
     for name, (_, folder) in folders.items():
         sources = tmp_path / name
         shutil.copytree(folder / "sources", sources)
-        header = sources / "fracimp_model.h"
+        header = sources / "fracimp_fp.h"
         header.write_text(header.read_text().replace("#pragma STDC FP_CONTRACT OFF", ""))
         libs[name] = _compile(BUILDS["clang, fma"], sources, tmp_path / f"{name}.so")
     gcc = {name: next((folder / "binaries" / "linux64").glob("*.so")) for name, (_, folder) in folders.items()}

@@ -1,10 +1,8 @@
 """The standalone FMUs' own sources build for Windows (MinGW-w64, C99, warnings as errors) into DLLs that
 export the FMI 2.0 functions and need only the Windows C runtime; under wine the same closed loop gives
-the Linux build's values (tests/winhost/loop.c, one host for both systems, calling no libm itself).
-
-Not to the bit: the plant's exact discretisation calls ``expm1`` and the C runtimes' ``expm1`` differ
-(measured: MinGW's is 2.7e-13 off glibc's at -2e-4, several hundred ulps), so across C libraries the loop
-agrees to about 5e-12 of each signal's range (measured 5.2e-12 on x, 4.4e-13 on v, 7.1e-14 on F_m).
+the Linux build's values bit for bit (tests/winhost/loop.c, one host for both systems, calling no libm
+itself). The C libraries' ``expm1`` differ (MinGW's is 2.7e-13 off glibc's at -2e-4, several hundred
+ulps): the FMUs call none, but ``fracimp_fmu.control.maths``' functions of basic IEEE operations.
 
 Needs ``x86_64-w64-mingw32-gcc`` (Debian: gcc-mingw-w64-x86-64; `.ci/run` installs it where it can);
 the loop under Windows also needs ``wine``. Without them the tests skip.
@@ -104,6 +102,5 @@ def test_the_windows_build_runs_the_loop_of_the_linux_build(built, controller, t
                     plant, ctrl)
     scale = np.abs(linux).max(axis=0)
     error = np.abs(windows - linux).max(axis=0) / scale
-    print(f"{controller}: Windows build against Linux build, max error / range (x, v, F_m): {error}")
-    assert np.all(error < 1e-10), error
+    assert np.array_equal(windows, linux), f"max error / range (x, v, F_m): {error}"
     assert np.all(scale > 0) and len(set(linux[:, 2])) > 100  # the loop moves: not trivially equal

@@ -10,6 +10,7 @@ Law (DESIGN.md §4, Fig. 9)::
 With the nominal model equal to the plant, the human feels ``v/F_h -> Q P_M`` for ``A >> 1`` (Eq. 15).
 """
 
+import math
 
 import numpy as np
 
@@ -31,8 +32,11 @@ F_LOW, F_HIGH, ORDER = 1.0, 100.0, 3
 def _expm(M):
     """Matrix exponential by scaling and squaring of a Taylor series (numpy only; small, tame matrices)."""
     norm = float(np.max(np.sum(np.abs(M), axis=1))) if M.size else 0.0
-    s = max(0, int(np.ceil(np.log2(norm / 0.25)))) if norm > 0.25 else 0
-    X = M / 2.0**s
+    s = 0
+    if norm > 0.25:  # the least s with norm / 2^s <= 1/4, exactly (frexp, not a C library's log2)
+        mantissa, exponent = math.frexp(norm / 0.25)
+        s = exponent - (mantissa == 0.5)
+    X = M / math.ldexp(1.0, s)
     E = np.eye(M.shape[0])
     term = np.eye(M.shape[0])
     for k in range(1, 18):  # ||X|| <= 1/4: the remainder is below 1e-25

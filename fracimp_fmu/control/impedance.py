@@ -15,6 +15,7 @@ from ..fractional.metrics import check_band
 from ..fractional.multirate import MultirateFilter
 from .core import (DAMPING_MAX, F_MIN, FREQ_MAX, MASS_MAX, ORDER_MAX, STIFFNESS_MAX, V_MAX, X_MAX, MultirateCore,
                    Param, Port, TickFilter, check_parameters)
+from .maths import fracimp_tan
 from .program import Program, python_function
 
 __all__ = ["FractionalImpedance", "derivative_filter", "METHODS", "DERIVATIVE_ZETA"]
@@ -46,7 +47,7 @@ def derivative_filter(f_d, T):
         Common monic denominator.
     """
     c = 2.0 / T
-    w = c * math.tan(math.pi * f_d * T)  # pre-warp: the analogue cut-off that maps onto f_d
+    w = c * fracimp_tan(math.pi * f_d * T)  # pre-warp: the analogue cut-off that maps onto f_d
     a = np.array([c * c + 2 * DERIVATIVE_ZETA * w * c + w * w, 2 * (w * w - c * c),
                   c * c - 2 * DERIVATIVE_ZETA * w * c + w * w])
     num = w * w * np.array([[1.0, 2.0, 1.0], [c, 0.0, -c], [c * c, -2 * c * c, c * c]])

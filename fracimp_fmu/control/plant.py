@@ -81,7 +81,7 @@ class MotorPlant:
         """The exact step as a :class:`~fracimp_fmu.control.program.Program` ``step(h, F_m, F_h)``."""
         exact = [
             ("cached", "h", ("tau_g", "g"), [
-                ("=", "g", "-expm1(-h * B / M)"),  # 1 - exp(-h/tau), accurate for small h/tau
+                ("=", "g", "-fracimp_expm1(-h * B / M)"),  # 1 - exp(-h/tau), accurate for small h/tau
                 ("=", "tau_g", "M / B * g")]),
             ("=", "v_inf", "F / B"),
             ("=", "x1", "x + v_inf * h + (v - v_inf) * tau_g"),

@@ -2,7 +2,8 @@
 
 A :class:`Program` is straight-line code in the common subset of Python and C99: assignments of
 expressions built from names, numbers, ``[i]`` indexing, ``+ - * /``, ``%`` on integers, parentheses and
-the calls ``expm1(...)``; ``if`` blocks on such conditions; shifts of a history (newest first). Both
+calls of the functions of :mod:`.maths` (``fracimp_expm1(...)``: programs themselves, never a C
+library's); ``if`` blocks on such conditions; shifts of a history (newest first). Both
 languages evaluate such an expression in the same order with the same IEEE double operations, so the
 Python function :func:`python_function` makes and the C that :mod:`fracimp_fmu.fmi.standalone` writes
 give the same bits (as long as the C compiler does not contract ``a * b + c`` into a fused multiply-add:
@@ -25,7 +26,6 @@ name -> float or list of floats). Statements:
     e.g. step sizes), C computes them each time (same values).
 """
 
-import math
 import re
 from dataclasses import dataclass, field
 from functools import lru_cache
@@ -96,10 +96,12 @@ def _python_lines(body, indent):
     return lines
 
 
-def python_source(program, state_argument=False):
+def python_source(program, state_argument=False, free=False):
     """The Python source of ``program`` as a function ``name(self, *args)`` reading ``self.state`` (or
-    ``name(st, *args)`` on the state dict ``st``)."""
-    if state_argument:
+    ``name(st, *args)`` on the state dict ``st``, or with ``free`` and no states ``name(*args)``)."""
+    if free:
+        lines = [f"def {program.name}({', '.join(program.args)}):"]
+    elif state_argument:
         lines = [f"def {program.name}(st, {', '.join(program.args)}):"]
     else:
         lines = [f"def {program.name}(self, {', '.join(program.args)}):", "    st = self.state"]
@@ -116,12 +118,15 @@ def _compiled(source, label):
     return compile(source, f"<program {label}>", "exec")
 
 
-def python_function(program, state_argument=False):
+def python_function(program, state_argument=False, free=None):
     """``program`` as a Python function of ``(core, *args)`` (bind it to the core as a method), or with
     ``state_argument`` of ``(state dict, *args)``; the coefficients are names in its globals, never
-    printed floats."""
-    namespace = {"expm1": math.expm1, "mul": mul, "sum": sum, "map": map, **program.consts}
-    source = python_source(program, state_argument)
+    printed floats. ``free``: a function of ``args`` alone that may call these (name -> function) only
+    (the functions of :mod:`.maths` themselves); else it may call those of :mod:`.maths`."""
+    if free is None:
+        from .maths import FUNCTIONS
+    namespace = {"mul": mul, "sum": sum, "map": map, **(FUNCTIONS if free is None else free), **program.consts}
+    source = python_source(program, state_argument, free is not None)
     arrays = [name for name, value in program.consts.items() if isinstance(value, (list, tuple))]
     if arrays:  # a coefficient read by a constant index is a global name: cheaper than indexing a list
         for name in arrays:

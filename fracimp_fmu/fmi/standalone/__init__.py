@@ -8,7 +8,9 @@ FMUs (:mod:`fracimp_fmu.fmi.build`). Each FMU holds
   contract, whole-state get/set/serialise; ``c/blocks.c``: numerical building blocks computed when the
   parameters are fixed) and the generated model (``model.c``, ``model_config.h``): variables, ranges,
   coefficients and the tick, written from each core's :class:`~fracimp_fmu.control.program.Program`
-  (the same description the Python core runs), listed in the modelDescription's ``SourceFiles``;
+  (the same description the Python core runs), and ``maths.c`` / ``maths.h``, the elementary functions
+  of :mod:`fracimp_fmu.control.maths` (no C library's ``expm1`` or ``tan``), listed in the
+  modelDescription's ``SourceFiles``; ``c/fracimp_fp.h`` turns contraction into fused multiply-adds off;
 * ``binaries/linux64/<Model>.so``: those sources compiled here (``$CC``, else ``gcc`` or ``cc``), C99 only.
 
 FMI 3.0 (``fmi_version=3``): the same generated model, ``c/fmi3.c`` over the FMI 2.0 plumbing (compiled
@@ -43,14 +45,14 @@ from ...control.core import MultirateCore
 from ..build import FMU_NAMES, SCRIPTS_DIR, load_slave_class
 from ..slave import _CONTINUITY_TOL, filters_json
 from ..variables import core_variables, is_multirate
-from .cgen import c_array, c_double, c_function, used_names
+from .cgen import c_array, c_double, c_function, c_maths, used_names
 from .description import build_description, model_description, model_description3
 
 __all__ = ["C_DIR", "MODELS", "build_model", "build_standalone", "c_compiler", "compile_sources", "generate_sources",
            "tunable_parameters"]
 
 C_DIR = Path(__file__).with_name("c")
-PLUMBING = ("fmi2.c", "blocks.c", "fmi2_api.h", "fracimp_model.h", "blocks.h")
+PLUMBING = ("fmi2.c", "blocks.c", "fmi2_api.h", "fracimp_model.h", "fracimp_fp.h", "blocks.h")
 # FMI 3.0: c/fmi3.c over the FMI 2.0 plumbing, and the standard's headers (2-Clause BSD, notice inside)
 PLUMBING3 = PLUMBING + ("fmi3.c", "fmi3Functions.h", "fmi3FunctionTypes.h", "fmi3PlatformTypes.h")
 PLATFORM = {2: "linux64", 3: "x86_64-linux"}
@@ -217,6 +219,55 @@ def _c_string(text):
     return json.dumps(text, ensure_ascii=True).replace("?", "\\?")
 
 
+def _c_text(name, text):
+    """A C char array holding ``text`` (C99 compilers need accept string literals of 4095 characters only)."""
+    data = text.encode() + b"\0"
+    body = ",\n    ".join(", ".join(map(str, data[i:i + 24])) for i in range(0, len(data), 24))
+    return f"static const char {name}[] = {{\n    {body}}};"
+
+
+def _text_function(core, param_index, derived_index, file_consts):
+    """``fracimp_text`` (see fracimp_model.h) and ``TEXT_SIZE``: a Grünwald-Letnikov build with ``r``
+    settable writes the filter in use (``filters_json``'s text for the weights and scale computed in C;
+    the label's ``s^-r`` as ``%g``, as Python's ``:g``) once its parameters are prepared and ``r`` is
+    not the build's; else the build's text."""
+    head = "const char *fracimp_text(const ModelData *d, const VarInfo *v, char *buf, size_t size) {"
+    if "r" not in param_index or not _gl_runtime(core):
+        return "\n".join([head, "    (void)d;", "    (void)buf;", "    (void)size;", "    return v->text;", "}", ""]), 1
+    import json
+
+    filt, mark = core._Ir.filter, "\x00"
+    label = filt.label.replace(f"s^-{core.r:g}", "s^-" + mark)
+    if label.count(mark) != 1:
+        raise ValueError(f"cannot find the order in the label {filt.label!r}")
+    entry = {"name": core._Ir.name, **filt.to_dict(), "label": label}
+    entry.update(num=mark, scale=mark)
+    parts = json.dumps([entry]).split(json.dumps(mark))  # [head, middle, tail] around num and scale
+    head_text, middle, tail = parts[0], parts[1], parts[2]
+    label_head, label_tail = tail.split(json.dumps(mark)[1:-1])
+    pieces = {"text_head": head_text + "[", "text_middle": "]" + middle, "text_label": label_head,
+              "text_tail": label_tail}
+    file_consts += [_c_text(name, text) for name, text in pieces.items()]
+    n = len(filt.num)
+    b, scale, r = derived_index["I_r_b"], derived_index["I_r_scale"], f"d->params[{param_index['r']}]"
+    lines = [head, "    char number[32];", "    size_t used = 0;", "    int i;",
+             f"    if (!d->prepared || {r} == {c_double(core.r)}) return v->text;",
+             "    used = fracimp_append(buf, size, used, text_head);",
+             f"    for (i = 0; i < {n}; i++) {{",
+             f"        fracimp_repr(d->derived[{b} + i], number);",
+             "        if (i) used = fracimp_append(buf, size, used, \", \");",
+             "        used = fracimp_append(buf, size, used, number);", "    }",
+             "    used = fracimp_append(buf, size, used, text_middle);",
+             f"    fracimp_repr(d->derived[{scale}], number);",
+             "    used = fracimp_append(buf, size, used, number);",
+             "    used = fracimp_append(buf, size, used, text_label);",
+             f"    sprintf(number, \"%g\", {r});",
+             "    used = fracimp_append(buf, size, used, number);",
+             "    fracimp_append(buf, size, used, text_tail);", "    return buf;", "}", ""]
+    size = sum(len(t.encode()) for t in pieces.values()) + 32 * (n + 2) + 2 * n + 1
+    return "\n".join(lines), size
+
+
 def _core(name, params):
     slave = load_slave_class(SCRIPTS_DIR / f"{name}.py")
     return slave, slave.core(**params)
@@ -321,10 +372,7 @@ def generate_sources(name, params=None, fmi_version=2, clocks=False):
             if v.causality == "input":
                 lo, hi, loc, hic = _range(decls[v.name], core, tunable)
         elif v.causality == "calculatedParameter":
-            # as a char array: C99 compilers need accept string literals of 4095 characters only
-            data = filters_json(core).encode() + b"\0"
-            body = ",\n    ".join(", ".join(map(str, data[i:i + 24])) for i in range(0, len(data), 24))
-            file_consts.append(f"static const char text_{v.name}[] = {{\n    {body}}};")
+            file_consts.append(_c_text(f"text_{v.name}", filters_json(core)))
             kind, text = "K_CALCULATED", f"text_{v.name}"
         elif v.name in param_index:
             kind, index = "K_PARAM", param_index[v.name]
@@ -355,10 +403,11 @@ def generate_sources(name, params=None, fmi_version=2, clocks=False):
                  "void fracimp_reset_state(ModelData *d) {", "    reset_program(d, d->outputs);", "}"]
     lengths = {alias: sized[key][2] for alias, (key, _, _) in program.states.items() if key in sized}
     step = c_function(program, signature, states, runtime, "y", lengths)
+    text_function, text_size = _text_function(core, param_index, derived_index, file_consts)
     lines = [
         f"/* {name}: generated by fracimp-fmu from the core's tick description; do not edit. */",
         "#include <math.h>", "#include <stdio.h>", "#include <string.h>", '#include "fracimp_model.h"',
-        '#include "blocks.h"', "",
+        '#include "blocks.h"', '#include "maths.h"', "",
         *file_consts, "",
         "const VarInfo fracimp_variables[] = {", *rows, "};",
         f"const size_t fracimp_n_variables = {len(rows)};", "", *reset, "",
@@ -392,8 +441,9 @@ def generate_sources(name, params=None, fmi_version=2, clocks=False):
                    f"#define REBUILD_OPTIONS \"--standalone --fmi-version 3{' --clocks' if clocks else ''}\""]
         if clocks and multirate:
             config.append(f"#define INPUT_PERIOD {c_double(core.T_in)}")
-    config.append("#endif")
-    return ({"model.c": model_c, "model_config.h": "\n".join(config) + "\n"}, slave, core, values)
+    model_c += "\n" + text_function
+    config += [f"#define TEXT_SIZE {text_size}", "#endif"]
+    return ({"model.c": model_c, "model_config.h": "\n".join(config) + "\n", **c_maths()}, slave, core, values)
 
 
 def c_compiler():

@@ -1,10 +1,14 @@
 /* Numerical building blocks: see blocks.h. */
-#include "fracimp_model.h" /* first: no contraction into fused multiply-adds */
+#include "fracimp_fp.h" /* first: no fused multiply-adds */
 
 #include <math.h>
 #include <stddef.h>
+#include <stdio.h>
+#include <stdlib.h>
+#include <string.h>
 
 #include "blocks.h"
+#include "maths.h"
 
 #define FRACIMP_PI 0x1.921fb54442d18p+1        /* math.pi */
 #define DERIVATIVE_ZETA 0x1.6a09e667f3bccp-1   /* impedance.DERIVATIVE_ZETA = 1/sqrt(2) */
@@ -13,7 +17,7 @@ void fracimp_derivative_filter(double f_d, double T, double *out) {
     /* c = 2/T; w = c tan(pi f_d T); a = [c c + 2 zeta w c + w w, 2 (w w - c c), c c - 2 zeta w c + w w];
      * num = w w [[1, 2, 1], [c, 0, -c], [c c, -2 c c, c c]] / a[0]; den = a / a[0] */
     const double c = 2.0 / T;
-    const double w = c * tan(FRACIMP_PI * f_d * T);
+    const double w = c * fracimp_tan(FRACIMP_PI * f_d * T);
     const double a0 = c * c + 2 * DERIVATIVE_ZETA * w * c + w * w;
     const double a1 = 2 * (w * w - c * c);
     const double a2 = c * c - 2 * DERIVATIVE_ZETA * w * c + w * w;
@@ -41,9 +45,12 @@ static void expm(double *M, int n) {
         for (j = 0; j < n; j++) row += fabs(M[i * n + j]);
         if (row > norm) norm = row;
     }
-    if (norm > 0.25) s = (int)ceil(log2(norm / 0.25));
-    if (s < 0) s = 0;
-    for (i = 0; i < n * n; i++) X[i] = M[i] / pow(2.0, s);
+    if (norm > 0.25) { /* the least s with norm / 2^s <= 1/4, exactly */
+        int exponent;
+        const double mantissa = frexp(norm / 0.25, &exponent);
+        s = exponent - (mantissa == 0.5);
+    }
+    for (i = 0; i < n * n; i++) X[i] = M[i] / ldexp(1.0, s);
     for (i = 0; i < n; i++)
         for (j = 0; j < n; j++) E[i * n + j] = term[i * n + j] = i == j ? 1.0 : 0.0;
     for (k = 1; k < 18; k++) { /* ||X|| <= 1/4: the remainder is below 1e-25 */
@@ -145,4 +152,26 @@ void fracimp_gl_integrator(double r, double T, int L, double *out) {
 void fracimp_velocity_weights(double m, double *out) {
     int p;
     for (p = 0; p < m; p++) out[p] = (2.0 * p + 1.0 - m) / (2.0 * m);
+}
+
+void fracimp_repr(double x, char *out) {
+    int digits;
+    if (x == floor(x) && fabs(x) < 1e16) {
+        sprintf(out, "%.1f", x);
+        return;
+    }
+    for (digits = 1; digits < 17; digits++) {
+        sprintf(out, "%.*g", digits, x);
+        if (strtod(out, NULL) == x) return;
+    }
+    sprintf(out, "%.17g", x);
+}
+
+size_t fracimp_append(char *buf, size_t size, size_t used, const char *text) {
+    const size_t n = strlen(text);
+    if (used + n < size) {
+        memcpy(buf + used, text, n + 1);
+        return used + n;
+    }
+    return used;
 }

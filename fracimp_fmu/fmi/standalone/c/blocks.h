@@ -4,6 +4,8 @@
 #ifndef FRACIMP_BLOCKS_H
 #define FRACIMP_BLOCKS_H
 
+#include <stddef.h>
+
 /* control.impedance.derivative_filter(f_d, T) and its _Biquad: out = {a1, a2, v0, v1, v2, c0, c1, c2, dc}
  * (den[1], den[2], the rows s H and s^2 H of num, and the DC value 1 + (a1 + a2)). */
 void fracimp_derivative_filter(double f_d, double T, double *out);
@@ -24,5 +26,12 @@ void fracimp_gl_integrator(double r, double T, int L, double *out);
 
 /* control.dob.velocity_weights(m): out[p] = (2 p + 1 - m) / (2 m), p = 0 .. m - 1 (m an integer). */
 void fracimp_velocity_weights(double m, double *out);
+
+/* Python's repr of a finite float (the shortest digits that read back as x; "1.0" for an integral x below
+ * 1e16): out needs 32 bytes. */
+void fracimp_repr(double x, char *out);
+/* text appended to the string buf[0 .. used) (room: size bytes, a NUL after it); the new length (the same
+ * if text does not fit). */
+size_t fracimp_append(char *buf, size_t size, size_t used, const char *text);
 
 #endif

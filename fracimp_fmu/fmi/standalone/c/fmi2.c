@@ -59,6 +59,7 @@ typedef struct {
     StateBlock *states; /* the FMU states this instance handed out and has not freed */
     ModelData d;
     char msg[FRACIMP_MESSAGE_SIZE];
+    char text[TEXT_SIZE]; /* a calculated parameter's text (fracimp_text) */
 } Instance;
 
 /* ------------------------------------------------------------------------------------------ logging */
@@ -254,6 +255,8 @@ FMI2_Export fmi2Status fmi2ExitInitializationMode(fmi2Component c) {
     in->d.h_prev = 0.0;
     if (!in->d.kept && fracimp_prepare(&in->d, why, sizeof why))
         keep_error(in, "fmi2ExitInitializationMode: invalid parameter: %s", why);
+    else
+        in->d.prepared = !in->d.kept;
     fracimp_reset_state(&in->d);
     return done(in);
 }
@@ -360,7 +363,7 @@ FMI2_Export fmi2Status fmi2GetString(fmi2Component c, const fmi2ValueReference v
     if (!value) return null_argument(in, "fmi2GetString", "value");
     for (i = 0; i < nvr; i++) {
         const VarInfo *v = lookup(in, "fmi2GetString", vr[i], V_STRING);
-        value[i] = v ? v->text : "";
+        value[i] = !v ? "" : v->kind == K_CALCULATED ? fracimp_text(&in->d, v, in->text, sizeof in->text) : v->text;
     }
     return done(in);
 }

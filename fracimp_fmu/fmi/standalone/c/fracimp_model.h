@@ -8,20 +8,12 @@
  *                                       (FAST_PERIOD and RATE_RATIO read d->params where the tick grid
  *                                       is settable: use them where d is the ModelData)
  *   TICK_TOL, MAX_TICKS_PER_STEP        the tick contract; CONTINUITY_TOL for a plant
+ *   TEXT_SIZE                           room for a calculated parameter's text written at run time
  */
 #ifndef FRACIMP_MODEL_H
 #define FRACIMP_MODEL_H
 
-/* No contraction of a * b + c into a fused multiply-add: every source includes this header before its
- * code, so that the C keeps each rounding of the Python cores (the same bits). C99's pragma; GCC ignores
- * it (and contracts in its GNU modes), so GCC gets its own. Not enough against -ffp-contract=fast
- * (Clang's overrides the pragma): build without it. */
-#if defined(__GNUC__) && !defined(__clang__)
-#pragma GCC optimize("fp-contract=off")
-#else
-#pragma STDC FP_CONTRACT OFF
-#endif
-
+#include "fracimp_fp.h" /* first: no fused multiply-adds */
 #include <stddef.h>
 #include <stdint.h>
 #include "model_config.h"
@@ -66,6 +58,7 @@ typedef struct {
     int64_t is[N_ISTATE + 1];   /* is[0]: the next tick to run (tick cores) */
     int sampled;                /* clocked ticks (FMI 3.0 event mode): an input tick since the last output tick */
     double derived[N_DERIVED + 1];
+    int prepared;               /* fracimp_prepare succeeded: derived holds the coefficients in use */
     char error[FRACIMP_MESSAGE_SIZE];
 } ModelData;
 
@@ -79,6 +72,9 @@ extern const size_t fracimp_n_variables;
 void fracimp_reset_state(ModelData *d);
 /* Check the parameters together and compute the derived coefficients; 0, or 1 with msg filled. */
 int fracimp_prepare(ModelData *d, char *msg, size_t size);
+/* The text of the calculated parameter v as d has it: v->text, or written to buf (size bytes, at least
+ * TEXT_SIZE) where coefficients computed at run time change it. */
+const char *fracimp_text(const ModelData *d, const VarInfo *v, char *buf, size_t size);
 #if MULTIRATE
 void fracimp_tick(ModelData *d, int sample, const double *u, double *y);
 #else
