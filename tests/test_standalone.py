@@ -91,11 +91,11 @@ def test_runtime_parameters_are_read_by_the_c(standalone):
 
 def test_set_values_are_built_in(tmp_path):
     """``--set`` values that change the filters are built in (constants), the rest are start values."""
-    params = {"r": 1.0, "K_d": 5000.0, "rate_ratio": 4}
+    params = {"r": 0.75, "K_d": 5000.0}  # a fitted 1/s^0.75 (from the shipped table)
     path = build_model("FractionalImpedance", tmp_path, params)
     md = read_model_description(str(path))
     by_name = {v.name: v for v in md.modelVariables}
-    assert (by_name["r"].causality, by_name["r"].variability, by_name["r"].start) == ("local", "constant", "1.0")
+    assert (by_name["r"].causality, by_name["r"].variability, by_name["r"].start) == ("local", "constant", "0.75")
     assert (by_name["K_d"].causality, by_name["K_d"].variability, by_name["K_d"].start) == \
         ("parameter", "fixed", "5000.0")
     got, want = _run_random(path, control.FractionalImpedance(**params), n=400)
@@ -235,7 +235,7 @@ def test_a_grunwald_letnikov_build_computes_its_filter_for_any_fractional_r_in_c
     text = next(v for v in md.modelVariables if v.name == "filter_coefficients").valueReference
     assert (r.causality, r.variability) == ("parameter", "fixed")
     for value in (0.3, 1.4, 0.5, 0.123456789):
-        params = {"r": value, "K_d": 300.0}
+        params = {"r": value, "K_d": 300.0, **({"f_high": 300.0, "order": 7} if value == 0.3 else {})}
         core = control.FractionalImpedance(method="gl", **params)
         got, want = _run_random(path, core, n=200, params=params)
         assert np.array_equal(got, want), value
@@ -260,6 +260,8 @@ def test_a_grunwald_letnikov_build_computes_its_filter_for_any_fractional_r_in_c
         f.exitInitializationMode()
     assert refused.value.status == 3  # fmi2Error
     f.freeInstance()
+    assert "rate_ratio/(2 T_in)" in _refused(path, {"f_high": 1500.0}, at_init=True)  # f_high: checked, unused
+    assert "--set FractionalImpedance.f_low=" in _refused(path, {"f_low": 2.0})  # sizes the memory
 
 
 def _declared(path):
@@ -307,6 +309,10 @@ def test_the_tick_grid_is_settable_where_no_filter_depends_on_it(standalone, tmp
     assert np.array_equal(got, want)
     assert "0 < f_low < f_high" in _refused(spring, {"f_low": 200.0}, at_init=True)
     assert "rate_ratio/(2 T_in)" in _refused(spring, {"f_high": 600.0, "rate_ratio": 1}, at_init=True)
+    params = {"r": 0.0, "K_d": 40.0, "T_in": 2e-3, "f_d": 150.0}  # the spring build as a damper: no filter
+    got, want = _run_random(spring, control.FractionalImpedance(**params), n=200, params=params)
+    assert np.array_equal(got, want)
+    assert "--set FractionalImpedance.r=VALUE" in _refused(spring, {"r": 0.5}, at_init=True)  # needs a fit
 
     dob = standalone["DobPowerAssist"]
     assert _declared(dob)["T_in"] == _declared(dob)["rate_ratio"] == ("parameter", "fixed")
@@ -314,7 +320,8 @@ def test_the_tick_grid_is_settable_where_no_filter_depends_on_it(standalone, tmp
     for params in ({"T_in": 2e-3}, {"T_in": 2.5e-4, "tau_q": 0.02, "M_m": 0.2, "f_low": 0.5, "order": 7}):
         got, want = _run_random(dob, control.DobPowerAssist(**params), n=400, params=params)
         assert np.all(np.abs(got - want).max(axis=0) <= 1e-12 * np.abs(want).max(axis=0)), params
-    for params in ({"rate_ratio": 1}, {"rate_ratio": 5}, {"rate_ratio": 64}):  # weights, history length
+    for params in ({"rate_ratio": 1}, {"rate_ratio": 5}, {"rate_ratio": 64},  # weights, history length
+                   {"r_m": 1.5}):  # K_m = 0: r_m checked, unused
         got, want = _run_random(dob, control.DobPowerAssist(**params), n=200, params=params)
         assert np.array_equal(got, want), params
     params = {"rate_ratio": 64, "T_in": 2e-3}

@@ -4,7 +4,8 @@ with fused multiply-adds available (``-march=haswell`` on a CPU that has them): 
 contraction off (``fracimp_fp.h``), and without that pragma the FMA build's loop differs.
 
 Not covered: ``clang -ffp-contract=fast`` overrides the pragma (it contracts anyway), so the sources are
-not to be built with it. Compilers that are missing skip (`.ci/run` installs clang and tcc where it can).
+not to be built with it (measured with ``-march=haswell``: the loop then drifts to 4.3e-12 of the range of
+x on the impedance loop, 1.6e-12 of F_m on the DOB loop, in 2000 controller steps). Compilers that are missing skip (`.ci/run` installs clang and tcc where it can).
 """
 
 import shutil

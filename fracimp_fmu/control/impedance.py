@@ -281,17 +281,15 @@ class FractionalImpedance(MultirateCore):
             *_Biquad.statements("dr", "xr[0]", "v_r", "a_r"),
             ("=", "F", "J_n * a_r + B_n * v_r + M_d * e_a + B_d * e_v"),  # (J_n s + B_n) v_ref + ...
         ]
-        if self.r == 1.0:
-            on_sample.append(("=", "F", "F + K_d * e_x"))  # exact I_1: K_d (x_ref - x)
-        elif self.r == 0.0:
-            on_sample.append(("=", "F", "F + K_d * e_v"))
+        if not self.fractional:  # exact I_1: K_d (x_ref - x); I_0 = 1 (r is read at run time in C)
+            on_sample.append(("if", "r == 1.0", [("=", "F", "F + K_d * e_x")], [("=", "F", "F + K_d * e_v")]))
         on_sample += [("=", "hold[0]", "F"), ("=", "hold[1]", "v_r - e_v"), ("=", "hold[2]", "e_v")]
         body = [("if", "sample", on_sample, []),
                 ("=", "F", "hold[0]"), ("=", "v_est", "hold[1]"), ("=", "e_v", "hold[2]")]
         states = {"kc": ("k", 1, "int"), "xr": ("xref", 2, "float"), "hold": ("hold", 3, "float"),
                   "de": ("deriv.e", 2, "float"), "dr": ("deriv.ref", 2, "float")}
         consts = {"T_in": self.T_in, "J_n": self.J_n, "B_n": self.B_n, "M_d": self.M_d, "B_d": self.B_d,
-                  "K_d": self.K_d, **self._de.consts()}
+                  "K_d": self.K_d, "r": self.r, **self._de.consts()}
         if self._Ir is not None:  # Eq. 9: K_d I_r (v_ref - v), fast rate
             body += [*self._Ir.statements("sample", "e_v", "i_r"), ("=", "F", "F + K_d * i_r")]
             states.update(self._Ir.states())

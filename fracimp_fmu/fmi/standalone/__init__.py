@@ -98,12 +98,14 @@ def _dob_tunable(core):
     # tau_q shapes the fitted fractional part of Q: settable only when q is an integer; the tick grid
     # only when no part is fitted (the exact discretisations of Q and P_M, the velocity weights are
     # computed in C, the force history has room for the largest rate_ratio); K_m where P_M keeps its
-    # states: a damper (r_m = 0) or a spring that stays one (r_m = 1, K_m > 0, checked).
+    # states: a damper (r_m = 0) or a spring that stays one (r_m = 1, K_m > 0, checked); else r_m where
+    # K_m is a constant 0 (checked, unused).
     from ...control.dob import needs_fit
 
+    k_m = core.r_m == 0.0 or (core.r_m == 1.0 and core.K_m > 0)
     return (("A", "M_n", "B_n", "M_m", "B_m") + (("tau_q",) if core.q == int(core.q) else ())
             + (() if needs_fit(core.parameters()) else GRID + FIT_BAND)
-            + (("K_m",) if core.r_m == 0.0 or (core.r_m == 1.0 and core.K_m > 0) else ()))
+            + (("K_m",) if k_m else ("r_m",) if core.K_m == 0.0 else ()))
 
 
 def _dob_checks(core):
@@ -150,21 +152,28 @@ def _impedance_derived(core):
 def _impedance_tunable(core):
     # T_in and rate_ratio shape every fractional filter (a fit; the Grünwald-Letnikov memory of
     # 1/(f_low T_in) samples, embedded in rate_ratio fast delays): settable without one only, and so are
-    # the band and order (checked as the core checks them, unused).
-    return (("M_d", "B_d", "K_d", "J_n", "B_n", "f_d") + (("r",) if _gl_runtime(core) else ())
-            + (() if core.fractional else GRID + FIT_BAND))
+    # the band and order (checked as the core checks them, unused), and r between 0 and 1 (the tick
+    # chooses the spring or the damper at run time). A Grünwald-Letnikov build reads f_low only (its
+    # memory): f_high and order are checked, unused.
+    return (("M_d", "B_d", "K_d", "J_n", "B_n", "f_d") + (("r", "f_high", "order") if _gl_runtime(core) else ())
+            + (() if core.fractional else ("r",) + GRID + FIT_BAND))
 
 
 def _impedance_checks(core):
     checks = ()
     if not core.fractional:  # the core's checks that read T_in and rate_ratio (FractionalImpedance)
         checks += (("!({p:f_d} < 0.5 / {v:T_in})",
-                    "f_d is outside the allowed range (0, 1/(2 T_in)) Hz (below the input Nyquist frequency)"),
-                   ("!({p:f_low} < {p:f_high})", "f_low and f_high must satisfy 0 < f_low < f_high"),
+                    "f_d is outside the allowed range (0, 1/(2 T_in)) Hz (below the input Nyquist frequency)"),)
+    if not core.fractional or _gl_runtime(core):
+        checks += (("!({v:f_low} < {p:f_high})", "f_low and f_high must satisfy 0 < f_low < f_high"),
                    ("{p:f_high} > {v:rate_ratio} / (2.0 * {v:T_in})",
                     "f_high is above the fast Nyquist frequency rate_ratio/(2 T_in): choose a smaller T_in or a "
                     "larger rate_ratio, or rebuild with another band: fracimp build --standalone --set "
                     "FractionalImpedance.f_high=VALUE"))
+    if not core.fractional:
+        checks += (("!({p:r} == 0.0 || {p:r} == 1.0)",
+                    "a fractional r needs a fractional filter: this standalone FMU was built for r = 0 or 1 (a "
+                    "damper or a spring); rebuild it: fracimp build --standalone --set FractionalImpedance.r=VALUE"),)
     if _gl_runtime(core):
         checks += (("{p:r} == 0.0 || {p:r} == 1.0",
                     "r = 0 (a damper) and r = 1 (a spring) have no fractional filter: this standalone FMU was "
