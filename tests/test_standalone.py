@@ -51,7 +51,8 @@ def _run_random(path, core, n=400, unzipdir=None, params=None):
     f.setupExperiment(startTime=0.0)
     f.enterInitializationMode()
     for name, value in (params or {}).items():
-        (f.setInteger if isinstance(value, int) else f.setReal)([vr[name]], [value])
+        (f.setString if isinstance(value, str) else f.setInteger if isinstance(value, int) else f.setReal)(
+            [vr[name]], [value])
     f.exitInitializationMode()
     ins, outs = [vr[p.name] for p in core.INPUTS], [vr[p.name] for p in core.OUTPUTS]
     multirate = hasattr(core, "fast_period")
@@ -283,7 +284,8 @@ def _refused(path, params, at_init=False):
     f.enterInitializationMode()
     with pytest.raises(FMICallException) as refused:
         for name, value in params.items():
-            (f.setInteger if isinstance(value, int) else f.setReal)([vr[name]], [value])
+            (f.setString if isinstance(value, str) else f.setInteger if isinstance(value, int) else f.setReal)(
+            [vr[name]], [value])
         f.exitInitializationMode()
     f.freeInstance()
     assert refused.value.status == 3 and at_init == (refused.value.function == "fmi2ExitInitializationMode")
@@ -313,6 +315,16 @@ def test_the_tick_grid_is_settable_where_no_filter_depends_on_it(standalone, tmp
     got, want = _run_random(spring, control.FractionalImpedance(**params), n=200, params=params)
     assert np.array_equal(got, want)
     assert "--set FractionalImpedance.r=VALUE" in _refused(spring, {"r": 0.5}, at_init=True)  # needs a fit
+    params = {"method": "cfe", "r": 0.0}  # checked, unused
+    got, want = _run_random(spring, control.FractionalImpedance(**params), n=100, params=params)
+    assert np.array_equal(got, want)
+    assert "method = 'fit' must be one of multirate, cfe, crone, gl" in _refused(spring, {"method": "fit"})
+    md, f = _slave(spring)
+    method = next(v.valueReference for v in md.modelVariables if v.name == "method")
+    f.instantiate()
+    f.setString([method], ["crone"])
+    assert f.getString([method]) == [b"crone"]
+    f.freeInstance()
 
     dob = standalone["DobPowerAssist"]
     assert _declared(dob)["T_in"] == _declared(dob)["rate_ratio"] == ("parameter", "fixed")

@@ -153,10 +153,10 @@ def _impedance_tunable(core):
     # T_in and rate_ratio shape every fractional filter (a fit; the Grünwald-Letnikov memory of
     # 1/(f_low T_in) samples, embedded in rate_ratio fast delays): settable without one only, and so are
     # the band and order (checked as the core checks them, unused), and r between 0 and 1 (the tick
-    # chooses the spring or the damper at run time). A Grünwald-Letnikov build reads f_low only (its
-    # memory): f_high and order are checked, unused.
+    # chooses the spring or the damper at run time), and method (one of its choices, unused). A
+    # Grünwald-Letnikov build reads f_low only (its memory): f_high and order are checked, unused.
     return (("M_d", "B_d", "K_d", "J_n", "B_n", "f_d") + (("r", "f_high", "order") if _gl_runtime(core) else ())
-            + (() if core.fractional else ("r",) + GRID + FIT_BAND))
+            + (() if core.fractional else ("r", "method") + GRID + FIT_BAND))
 
 
 def _impedance_checks(core):
@@ -383,6 +383,11 @@ def generate_sources(name, params=None, fmi_version=2, clocks=False):
         elif v.causality == "calculatedParameter":
             file_consts.append(_c_text(f"text_{v.name}", filters_json(core)))
             kind, text = "K_CALCULATED", f"text_{v.name}"
+        elif v.name in param_index and v.type == "String":  # one of its choices, by index
+            kind, index, choices = "K_PARAM", param_index[v.name], decls[v.name].choices
+            value = choices.index(values[v.name])
+            file_consts.append(f"static const char *const choices_{v.name}[] = "
+                               f"{{{', '.join(map(_c_string, choices))}, NULL}};")
         elif v.name in param_index:
             kind, index = "K_PARAM", param_index[v.name]
             lo, hi, loc, hic = _range(decls[v.name], core, tunable)
@@ -393,7 +398,8 @@ def generate_sources(name, params=None, fmi_version=2, clocks=False):
             value = values[v.name]
         rows.append(f"    {{{_c_string(v.name)}, V_{v.type.upper()}, {kind}, {index}, {_c_string(v.unit)}, "
                     f"{_c_bound(lo)}, {_c_bound(hi)}, {int(loc)}, {int(hic)}, {c_double(value)}, "
-                    f"{'NULL' if text is None else text if kind == 'K_CALCULATED' else _c_string(text)}}},")
+                    f"{'NULL' if text is None else text if kind == 'K_CALCULATED' else _c_string(text)}, "
+                    f"{f'choices_{v.name}' if kind == 'K_PARAM' and v.type == 'String' else 'NULL'}}},")
 
     states = {alias: offsets[key] for alias, (key, _, _) in program.states.items()}
     if multirate:

@@ -43,13 +43,12 @@ def _declare(s, attrib, typed, name, values, tunable, decls, core, options):
         attrib.update(causality="local", variability="constant")
         attrib["description"] += (f"; fixed when the FMU is built (fracimp build --standalone {options}--set "
                                   f"{name}.{s.name}=VALUE)")
-    else:
+    elif s.type == "Real":  # min and max are closed bounds: only those that are exact
         lo, hi, lo_closed, hi_closed = _range(decls[s.name], core, tunable)
-        if s.type == "Real":  # min and max are closed bounds: only those that are exact
-            if math.isfinite(lo) and lo_closed:
-                typed["min"] = repr(lo)
-            if math.isfinite(hi) and hi_closed:
-                typed["max"] = repr(hi)
+        if math.isfinite(lo) and lo_closed:
+            typed["min"] = repr(lo)
+        if math.isfinite(hi) and hi_closed:
+            typed["max"] = repr(hi)
     return values[s.name]
 
 

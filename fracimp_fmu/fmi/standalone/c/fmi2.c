@@ -34,6 +34,7 @@
 
 #include "fracimp_model.h"
 #include "fmi2_api.h"
+#include "blocks.h"
 
 static const char *const PHASE_NAMES[] = {"instantiated", "initialization mode", "step mode", "terminated"};
 
@@ -363,7 +364,8 @@ FMI2_Export fmi2Status fmi2GetString(fmi2Component c, const fmi2ValueReference v
     if (!value) return null_argument(in, "fmi2GetString", "value");
     for (i = 0; i < nvr; i++) {
         const VarInfo *v = lookup(in, "fmi2GetString", vr[i], V_STRING);
-        value[i] = !v ? "" : v->kind == K_CALCULATED ? fracimp_text(&in->d, v, in->text, sizeof in->text) : v->text;
+        value[i] = !v ? "" : v->kind == K_CALCULATED ? fracimp_text(&in->d, v, in->text, sizeof in->text)
+                   : v->kind == K_PARAM ? v->choices[(int)in->d.params[v->index]] : v->text;
     }
     return done(in);
 }
@@ -388,6 +390,14 @@ static void format_range(const VarInfo *v, char *out, size_t size) {
     snprintf(out, size, "%s%s, %s%s", v->lo_closed ? "[" : "(", lo, hi, v->hi_closed ? "]" : ")");
 }
 
+/* The index of text among the choices of v, or -1. */
+static int choice(const VarInfo *v, const char *text) {
+    int i;
+    for (i = 0; v->choices[i]; i++)
+        if (strcmp(v->choices[i], text) == 0) return i;
+    return -1;
+}
+
 /* Check one value for a variable; 0 if it may be applied (else the error is logged, kept if a value
  * or call-order error). */
 static int check_value(Instance *in, const char *function, const VarInfo *v, double x, const char *text) {
@@ -408,6 +418,20 @@ static int check_value(Instance *in, const char *function, const VarInfo *v, dou
             keep_error(in, "%s: parameter %s is fixed: it can be set only before fmi2ExitInitializationMode "
                        "(the FMU is in %s); the value %s was not applied", function, v->name,
                        PHASE_NAMES[in->d.phase], value);
+            return 1;
+        }
+        if (text) {
+            char allowed[FRACIMP_MESSAGE_SIZE / 2];
+            size_t n = 0;
+            int i;
+            if (choice(v, text) >= 0) return 0;
+            allowed[0] = '\0';
+            for (i = 0; v->choices[i]; i++) {
+                n = fracimp_append(allowed, sizeof allowed, n, i ? ", " : "");
+                n = fracimp_append(allowed, sizeof allowed, n, v->choices[i]);
+            }
+            keep_error(in, "%s: parameter %s = '%s' must be one of %s; the value was not applied", function,
+                       v->name, text, allowed);
             return 1;
         }
         format_range(v, range, sizeof range);
@@ -466,6 +490,7 @@ static fmi2Status set_values(fmi2Component c, const char *function, int type, co
     for (i = 0; i < nvr; i++) {
         const VarInfo *v = &fracimp_variables[vr[i]];
         double x = reals ? reals[i] : ints ? (double)ints[i] : 0.0;
+        if (texts && v->kind == K_PARAM) x = (double)choice(v, texts[i]);
         if (v->kind == K_INPUT) in->d.inputs[v->index] = x;
         if (v->kind == K_PARAM) {
             in->d.params[v->index] = x;

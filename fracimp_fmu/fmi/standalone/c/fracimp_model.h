@@ -39,6 +39,8 @@ typedef struct {
     int lo_closed, hi_closed;
     double value;   /* K_CONST numbers: the value the FMU was built with */
     const char *text; /* K_CONST / K_CALCULATED strings */
+    const char *const *choices; /* a K_PARAM string: its allowed values (NULL-terminated); params holds
+                                 * the index of the one set */
 } VarInfo;
 
 /* Phases of an instance (ModelData.phase). */
