@@ -5,7 +5,8 @@ contraction off (``fracimp_fp.h``), and without that pragma the FMA build's loop
 
 Not covered: ``clang -ffp-contract=fast`` overrides the pragma (it contracts anyway), so the sources are
 not to be built with it (measured with ``-march=haswell``: the loop then drifts to 4.3e-12 of the range of
-x on the impedance loop, 1.6e-12 of F_m on the DOB loop, in 2000 controller steps). Compilers that are missing skip (`.ci/run` installs clang and tcc where it can).
+x on the impedance loop, 1.6e-12 of F_m on the DOB loop, in 2000 controller steps). Compilers that are
+missing skip (`.ci/run` installs clang and tcc where it can).
 """
 
 import shutil
@@ -78,7 +79,8 @@ def test_other_compilers_run_the_loop_of_the_gcc_build_bit_for_bit(unpacked, bui
         pytest.skip("needs a CPU with fused multiply-add")
     folders, host = unpacked
     gcc = {name: next((folder / "binaries" / "linux64").glob("*.so")) for name, (_, folder) in folders.items()}
-    libs = {name: _compile(command, folder / "sources", tmp_path / f"{name}.so") for name, (_, folder) in folders.items()}
+    libs = {name: _compile(command, folder / "sources", tmp_path / f"{name}.so")
+            for name, (_, folder) in folders.items()}
     for controller in ("FractionalImpedance", "DobPowerAssist"):
         want, got = _run(host, folders, gcc, controller), _run(host, folders, libs, controller)
         assert len(set(want[:, 2])) > 100  # the loop moves
