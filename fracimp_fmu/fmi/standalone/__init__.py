@@ -152,7 +152,7 @@ def _impedance_derived(core):
 def _impedance_tunable(core):
     # T_in and rate_ratio shape every fractional filter (a fit; the Grünwald-Letnikov memory of
     # 1/(f_low T_in) samples, embedded in rate_ratio fast delays): settable without one only, and so are
-    # the band and order (checked as the core checks them, unused), and r between 0 and 1 (the tick
+    # the band and order (checked as the core checks them, unused), and r, 0 or 1 (the tick
     # chooses the spring or the damper at run time), and method (one of its choices, unused). A
     # Grünwald-Letnikov build reads f_low only (its memory): f_high and order are checked, unused.
     return (("M_d", "B_d", "K_d", "J_n", "B_n", "f_d") + (("r", "f_high", "order") if _gl_runtime(core) else ())
