@@ -109,9 +109,11 @@ def test_dob_parameters_that_need_no_fit_are_settable(standalone, built, tmp_pat
     parameters change: the closed loop of the core to 1e-12 (bit for bit where the C library adds in
     numpy's order)."""
     path = standalone["DobPowerAssist"] if not built else build_model("DobPowerAssist", tmp_path, built)
-    for params in ({"M_n": 0.7, "B_n": 1.3, "tau_q": 0.02, "M_m": 0.2, "B_m": 0.5, "A": 80.0}, {"tau_q": 0.003}):
-        got, want = _run_random(path, control.DobPowerAssist(**built, **params), n=500, params=params)
+    for params in ({"M_n": 0.7, "B_n": 1.3, "tau_q": 0.02, "M_m": 0.2, "B_m": 0.5, "A": 80.0}, {"tau_q": 0.003},
+                   {"q": 2.0, "tau_q": 0.004}, {"q": 10.0, "tau_q": 0.001}):  # another Q chain: its own tick
+        got, want = _run_random(path, control.DobPowerAssist(**{**built, **params}), n=500, params=params)
         assert np.all(np.abs(got - want).max(axis=0) <= 1e-12 * np.abs(want).max(axis=0)), params
+    assert "--set DobPowerAssist.q=VALUE" in _refused(path, {"q": 1.5}, at_init=True)  # a fit
 
 
 @pytest.mark.parametrize("name", PRODUCT)
@@ -339,7 +341,7 @@ def test_the_tick_grid_is_settable_where_no_filter_depends_on_it(standalone, tmp
     params = {"rate_ratio": 64, "T_in": 2e-3}
     got, want = _run_random(dob, control.DobPowerAssist(**params), n=200, params=params)
     assert np.all(np.abs(got - want).max(axis=0) <= 1e-12 * np.abs(want).max(axis=0)), params
-    for params in ({"K_m": 5.0}, {"q": 1.5}):
+    for params in ({"K_m": 5.0},):
         name, value = next(iter(params.items()))
         assert f"fracimp build --standalone --set DobPowerAssist.{name}={value:g}" in _refused(dob, params)
 

@@ -42,6 +42,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from ...control.core import MultirateCore
+from ...control.dob import Q_MAX
 from ..build import FMU_NAMES, SCRIPTS_DIR, load_slave_class
 from ..slave import _CONTINUITY_TOL, filters_json
 from ..variables import core_variables, is_multirate
@@ -78,24 +79,30 @@ class Model:
     ``parameter`` gives: ``capacity`` elements in the C state, ``length`` (a C expression of the
     program's names) used; where ``parameter`` is a constant of the build, the length is the build's.
     A derived call that reads no settable parameter is left out (its coefficients are the build's).
+    ``variants(core)``: ``(parameter, values, C index)`` where a settable parameter shapes the tick
+    itself: the C has the tick of the core built with each of ``values`` and runs the one at ``C index``
+    (an expression of ``{p}``, the parameter); the derived calls must then put what a value sizes last.
     """
 
     tunable: object
     derived: object = field(default=lambda core: ())
     checks: object = field(default=lambda core: ())
     sized: object = field(default=lambda core: {})
+    variants: object = field(default=lambda core: None)
 
 
 # The tick grid's parameters: settable where no filter depends on them, except in an FMI 3.0 build with
 # clocks (their intervals are declared constant).
 GRID = ("T_in", "rate_ratio")
 RATE_RATIO_MAX = int(next(p.max for p in MultirateCore.PARAMETERS if p.name == "rate_ratio"))
+Q_LAGS_MAX = int(Q_MAX)  # the DOB's longest Q chain (blocks.h: FRACIMP_MAX_LAGS)
 # The band and order of the fits: settable (checked, unused) where nothing is fitted.
 FIT_BAND = ("f_low", "f_high", "order")
 
 
 def _dob_tunable(core):
-    # tau_q shapes the fitted fractional part of Q: settable only when q is an integer; the tick grid
+    # tau_q shapes the fitted fractional part of Q: settable only when q is an integer, and so is q (a
+    # tick for each number of lags, Model.variants; a fractional q is refused, checked); the tick grid
     # only when no part is fitted (the exact discretisations of Q and P_M, the velocity weights are
     # computed in C, the force history has room for the largest rate_ratio); K_m where P_M keeps its
     # states: a damper (r_m = 0) or a spring that stays one (r_m = 1, K_m > 0, checked); else r_m where
@@ -103,13 +110,17 @@ def _dob_tunable(core):
     from ...control.dob import needs_fit
 
     k_m = core.r_m == 0.0 or (core.r_m == 1.0 and core.K_m > 0)
-    return (("A", "M_n", "B_n", "M_m", "B_m") + (("tau_q",) if core.q == int(core.q) else ())
+    return (("A", "M_n", "B_n", "M_m", "B_m") + (("tau_q", "q") if core.q == int(core.q) else ())
             + (() if needs_fit(core.parameters()) else GRID + FIT_BAND)
             + (("K_m",) if k_m else ("r_m",) if core.K_m == 0.0 else ()))
 
 
 def _dob_checks(core):
     checks = (("!({v:f_high} > {v:f_low})", "f_high is outside the allowed range (f_low, inf) Hz"),)
+    if core.q == int(core.q):
+        checks += (("{p:q} != floor({p:q})",
+                    "a fractional q needs a fit of its fractional part: this standalone FMU was built for an "
+                    "integer q; rebuild it: fracimp build --standalone --set DobPowerAssist.q=VALUE"),)
     if core.r_m == 1.0 and core.K_m > 0.0:
         checks += (("!({p:K_m} > 0.0)",
                     "K_m = 0 removes the spring (r_m = 1) this standalone FMU was built with: K_m must be in (0, "
@@ -118,17 +129,22 @@ def _dob_checks(core):
 
 
 def _dob_derived(core):
+    # the Q chain's coefficients last: their number follows q (Model.variants)
     n, m = len(core._qi_step[0]), len(core._pm_step[0])
     names = ["q_c", "q_dv", "q_dF", *[f"q_phi{i}" for i in range(n)], *[f"q_gam{i}" for i in range(n)],
              *[f"pm_phi{i}" for i in range(m)], "pm_g"]
-    return ((f"fracimp_dob_coefficients({{v:M_n}}, {{v:B_n}}, {{v:tau_q}}, {n}, {{v:M_m}}, {{v:B_m}}, {{v:K_m}}, "
-             f"{{c:r_m}}, {{v:T_in}} / {{v:rate_ratio}}, {{out}})", names),
-            ("fracimp_velocity_weights({v:rate_ratio}, {out})", (("c_v", RATE_RATIO_MAX),)))
+    return (("fracimp_velocity_weights({v:rate_ratio}, {out})", (("c_v", RATE_RATIO_MAX),)),
+            ("fracimp_dob_coefficients({v:M_n}, {v:B_n}, {v:tau_q}, (int){v:q}, {v:M_m}, {v:B_m}, {v:K_m}, "
+             "{c:r_m}, {v:T_in} / {v:rate_ratio}, {out})", names))
 
 
 def _dob_sized(core):
-    # the force history: rate_ratio + 1 ticks
-    return {"F_hist": ("rate_ratio", RATE_RATIO_MAX + 1, "rate_ratio + 1")}
+    # the force history: rate_ratio + 1 ticks; the Q chain: floor(q) lags
+    return {"F_hist": ("rate_ratio", RATE_RATIO_MAX + 1, "rate_ratio + 1"), "qi": ("q", Q_LAGS_MAX, None)}
+
+
+def _dob_variants(core):
+    return "q", tuple(float(n) for n in range(1, Q_LAGS_MAX + 1)), "(int){p} - 1"
 
 
 # Upper bounds that depend on other parameters: (the parameter, the bound at the build's value); where
@@ -185,7 +201,8 @@ def _impedance_checks(core):
 MODELS = {
     "MotorPlant": Model(tunable=lambda core: ("M", "B", "x0", "v0")),
     "FractionalImpedance": Model(tunable=_impedance_tunable, derived=_impedance_derived, checks=_impedance_checks),
-    "DobPowerAssist": Model(tunable=_dob_tunable, derived=_dob_derived, checks=_dob_checks, sized=_dob_sized),
+    "DobPowerAssist": Model(tunable=_dob_tunable, derived=_dob_derived, checks=_dob_checks, sized=_dob_sized,
+                            variants=_dob_variants),
 }
 
 
@@ -226,6 +243,58 @@ def _c_bound(x):
 
 def _c_string(text):
     return json.dumps(text, ensure_ascii=True).replace("?", "\\?")
+
+
+def _derived_layout(spec, core, program, param_index, settable):
+    """Where the derived coefficients of ``program`` (the tick of ``core``) lie in ``d->derived``:
+    ``(index, size, groups)``, ``index``: name -> offset; ``groups``: ``(g, start, built values, call,
+    settable parameters it reads)`` of each call of ``Model.derived`` that reads a settable parameter."""
+    size = lambda value: len(value) if isinstance(value, (list, tuple)) else 1
+    index, total, groups = {}, 0, []
+    for g, (call, names) in enumerate(spec.derived(core)):
+        call = settable(call)
+        used_params = sorted(set(re.findall(r"\{p:(\w+)\}", call)), key=param_index.get)
+        if not used_params:  # nothing it reads is settable: its coefficients stay the build's
+            continue
+        start, baked = total, []
+        for n in names:  # NAME, or (NAME, capacity): a row that a settable parameter sizes
+            n, capacity = n if isinstance(n, tuple) else (n, size(program.consts[n]))
+            index[n] = total
+            value = program.consts[n]
+            value = list(value) if isinstance(value, (list, tuple)) else [value]
+            baked += value + [0.0] * (capacity - len(value))
+            total += capacity
+        groups.append((g, start, baked, call, used_params))
+    return index, total, groups
+
+
+def _bindings(program, param_index, derived_index, file_consts, suffix=""):
+    """C bindings of the coefficients ``program`` reads: settable parameters, derived coefficients, and
+    the others declared at file scope (appended to ``file_consts``, named with ``suffix``)."""
+    runtime = {}
+    used = used_names(program)
+    for cname, value in program.consts.items():
+        if cname not in used:
+            continue
+        if cname in param_index:
+            runtime[cname] = (("const int64_t", f"(int64_t)d->params[{param_index[cname]}]")
+                              if isinstance(value, int) and not isinstance(value, bool)
+                              else f"d->params[{param_index[cname]}]")
+        elif cname in derived_index:
+            runtime[cname] = (("const double *const", f"d->derived + {derived_index[cname]}")
+                              if isinstance(value, (list, tuple)) else f"d->derived[{derived_index[cname]}]")
+        else:
+            if isinstance(value, (list, tuple)):
+                file_consts.append(f"static const double {cname}{suffix}[{len(value)}] = {c_array(value)};")
+            elif isinstance(value, int) and not isinstance(value, bool):
+                file_consts.append(f"static const int64_t {cname}{suffix} = {value};")
+            else:
+                file_consts.append(f"static const double {cname}{suffix} = {c_double(value)};")
+            if suffix:
+                ctype = ("const double *const" if isinstance(value, (list, tuple)) else "const int64_t"
+                         if isinstance(value, int) and not isinstance(value, bool) else "const double")
+                runtime[cname] = (ctype, cname + suffix)
+    return runtime
 
 
 def _c_text(name, text):
@@ -319,22 +388,9 @@ def generate_sources(name, params=None, fmi_version=2, clocks=False):
     # {v:NAME}: the parameter where it is settable, else the build's value
     settable = lambda text: re.sub(r"\{v:(\w+)\}", lambda m: "{%s:%s}" % ("p" if m.group(1) in param_index else "c",
                                                                           m.group(1)), text)
-    derived_index, calls, file_consts = {}, [], []
-    size = lambda value: len(value) if isinstance(value, (list, tuple)) else 1
-    n_derived = 0
-    for g, (call, names) in enumerate(spec.derived(core)):
-        call = settable(call)
-        used_params = sorted(set(re.findall(r"\{p:(\w+)\}", call)), key=param_index.get)
-        if not used_params:  # nothing it reads is settable: its coefficients stay the build's
-            continue
-        start, baked = n_derived, []
-        for n in names:  # NAME, or (NAME, capacity): a row that a settable parameter sizes
-            n, capacity = n if isinstance(n, tuple) else (n, size(program.consts[n]))
-            derived_index[n] = n_derived
-            value = program.consts[n]
-            value = list(value) if isinstance(value, (list, tuple)) else [value]
-            baked += value + [0.0] * (capacity - len(value))
-            n_derived += capacity
+    derived_index, n_derived, groups = _derived_layout(spec, core, program, param_index, settable)
+    calls, file_consts = [], []
+    for g, start, baked, call, used_params in groups:
         text = re.sub(r"\{p:(\w+)\}", lambda m: f"d->params[{param_index[m.group(1)]}]", call)
         text = re.sub(r"\{c:(\w+)\}", lambda m: c_double(getattr(core, m.group(1))), text)
         same = " && ".join(f"d->params[{param_index[p]}] == {c_double(values[p])}" for p in used_params)
@@ -348,25 +404,6 @@ def generate_sources(name, params=None, fmi_version=2, clocks=False):
         cond = re.sub(r"\{p:(\w+)\}", lambda m: f"d->params[{param_index[m.group(1)]}]", cond)
         checks += [f"if ({cond}) {{", f"    snprintf(msg, size, \"%s\", {_c_string(message)});", "    return 1;", "}"]
     calls = checks + calls
-
-    runtime = {}
-    used = used_names(program)
-    for cname, value in program.consts.items():
-        if cname not in used:
-            continue
-        if cname in param_index:
-            runtime[cname] = (("const int64_t", f"(int64_t)d->params[{param_index[cname]}]")
-                              if isinstance(value, int) and not isinstance(value, bool)
-                              else f"d->params[{param_index[cname]}]")
-        elif cname in derived_index:
-            runtime[cname] = (("const double *const", f"d->derived + {derived_index[cname]}")
-                              if isinstance(value, (list, tuple)) else f"d->derived[{derived_index[cname]}]")
-        elif isinstance(value, (list, tuple)):
-            file_consts.append(f"static const double {cname}[{len(value)}] = {c_array(value)};")
-        elif isinstance(value, int) and not isinstance(value, bool):
-            file_consts.append(f"static const int64_t {cname} = {value};")
-        else:
-            file_consts.append(f"static const double {cname} = {c_double(value)};")
 
     rows = []
     counts = {"input": 0, "output": 0}
@@ -411,13 +448,34 @@ def generate_sources(name, params=None, fmi_version=2, clocks=False):
                  "    memset(d->outputs, 0, sizeof d->outputs);", "}"]
     else:
         signature = "void fracimp_step(ModelData *d, double h, const double *u, double *y)"
-        runtime.update({a: f"u[{i}]" for i, a in enumerate(program.args[1:])})
         rp = core.reset_program()
         reset = [c_function(rp, "static void reset_program(ModelData *d, double *y)", states,
                             {c: f"d->params[{param_index[c]}]" for c in rp.consts}, "y"),
                  "void fracimp_reset_state(ModelData *d) {", "    reset_program(d, d->outputs);", "}"]
-    lengths = {alias: sized[key][2] for alias, (key, _, _) in program.states.items() if key in sized}
-    step = c_function(program, signature, states, runtime, "y", lengths)
+    lengths = {alias: sized[key][2] for alias, (key, _, _) in program.states.items()
+               if key in sized and sized[key][2] is not None}
+    varied = spec.variants(core)
+    if varied is None or varied[0] not in param_index:
+        runtime = _bindings(program, param_index, derived_index, file_consts)
+        if not multirate:
+            runtime.update({a: f"u[{i}]" for i, a in enumerate(program.args[1:])})
+        step = c_function(program, signature, states, runtime, "y", lengths)
+    else:  # one tick per value of a parameter that shapes it (each from the core built with that value)
+        pname, choices, _ = varied
+        step, cases = "", []
+        for value in choices:
+            _, core_v = _core(name, {**params, pname: value})
+            program_v = core_v.tick_program()
+            index_v, size_v, _ = _derived_layout(spec, core_v, program_v, param_index, settable)
+            n_derived = max(n_derived, size_v)
+            tag = str(choices.index(value))
+            step += c_function(program_v, f"static {signature.replace('fracimp_tick', f'tick_{tag}')}", states,
+                               _bindings(program_v, param_index, index_v, file_consts, f"_{tag}"), "y", lengths)
+            step += "\n"
+            cases += [f"    {'default' if value == choices[-1] else f'case {tag}'}:",
+                      f"        tick_{tag}(d, sample, u, y);", "        break;"]
+        index = varied[2].replace("{p}", f"d->params[{param_index[pname]}]")
+        step += "\n".join([f"{signature} {{", f"    switch ({index}) {{", *cases, "    }", "}", ""])
     text_function, text_size = _text_function(core, param_index, derived_index, file_consts)
     lines = [
         f"/* {name}: generated by fracimp-fmu from the core's tick description; do not edit. */",
