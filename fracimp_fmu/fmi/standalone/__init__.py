@@ -75,9 +75,10 @@ class Model:
     computed (the same bits whatever the C library's order of additions). ``checks(core)``: ``(C
     condition, message)`` pairs refused at initialisation (placeholders as above); a derived name may
     be ``(NAME, capacity)``, a row as long as a settable parameter makes it (room for the longest).
-    ``sized(core)``: ``{state key: (parameter, capacity, length)}``, histories whose length a settable
+    ``sized(core)``: ``{state key: (parameter, capacity, length)}``, states whose length a settable
     ``parameter`` gives: ``capacity`` elements in the C state, ``length`` (a C expression of the
-    program's names) used; where ``parameter`` is a constant of the build, the length is the build's.
+    program's names) shifted, or None (not a history); where ``parameter`` is a constant of the build,
+    the length is the build's.
     A derived call that reads no settable parameter is left out (its coefficients are the build's).
     ``variants(core)``: ``(parameter, values, C index)`` where a settable parameter shapes the tick
     itself: the C has the tick of the core built with each of ``values`` and runs the one at ``C index``
@@ -276,24 +277,20 @@ def _bindings(program, param_index, derived_index, file_consts, suffix=""):
     for cname, value in program.consts.items():
         if cname not in used:
             continue
+        integer = isinstance(value, int) and not isinstance(value, bool)
         if cname in param_index:
-            runtime[cname] = (("const int64_t", f"(int64_t)d->params[{param_index[cname]}]")
-                              if isinstance(value, int) and not isinstance(value, bool)
+            runtime[cname] = (("const int64_t", f"(int64_t)d->params[{param_index[cname]}]") if integer
                               else f"d->params[{param_index[cname]}]")
         elif cname in derived_index:
             runtime[cname] = (("const double *const", f"d->derived + {derived_index[cname]}")
                               if isinstance(value, (list, tuple)) else f"d->derived[{derived_index[cname]}]")
         else:
-            if isinstance(value, (list, tuple)):
-                file_consts.append(f"static const double {cname}{suffix}[{len(value)}] = {c_array(value)};")
-            elif isinstance(value, int) and not isinstance(value, bool):
-                file_consts.append(f"static const int64_t {cname}{suffix} = {value};")
-            else:
-                file_consts.append(f"static const double {cname}{suffix} = {c_double(value)};")
+            array = isinstance(value, (list, tuple))
+            ctype = "int64_t" if integer else "double"
+            text = c_array(value) if array else str(value) if integer else c_double(value)
+            file_consts.append(f"static const {ctype} {cname}{suffix}{f'[{len(value)}]' if array else ''} = {text};")
             if suffix:
-                ctype = ("const double *const" if isinstance(value, (list, tuple)) else "const int64_t"
-                         if isinstance(value, int) and not isinstance(value, bool) else "const double")
-                runtime[cname] = (ctype, cname + suffix)
+                runtime[cname] = (f"const {ctype} *const" if array else f"const {ctype}", cname + suffix)
     return runtime
 
 
@@ -312,8 +309,6 @@ def _text_function(core, param_index, derived_index, file_consts):
     head = "const char *fracimp_text(const ModelData *d, const VarInfo *v, char *buf, size_t size) {"
     if "r" not in param_index or not _gl_runtime(core):
         return "\n".join([head, "    (void)d;", "    (void)buf;", "    (void)size;", "    return v->text;", "}", ""]), 1
-    import json
-
     filt, mark = core._Ir.filter, "\x00"
     label = filt.label.replace(f"s^-{core.r:g}", "s^-" + mark)
     if label.count(mark) != 1:
