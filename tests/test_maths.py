@@ -62,9 +62,9 @@ def exact_tan(z):
 def _inputs():
     rng = random.Random(7)
     expm1 = [rng.choice((-1.0, 1.0)) * 10 ** rng.uniform(-12, 2.8) for _ in range(3000)]
-    expm1 += [-2e-4, -1e-4 * 1.0 / 0.5, 0.0, -0.3465, 0.3466, -0.5, 0.7, -37.9, -38.1, -745.0, 709.0, -1e300]
+    expm1 += [-2e-4, -1e-4 * 1.0 / 0.5, 0.0, -0.0, -0.3465, 0.3466, -0.5, 0.7, -37.9, -38.1, -745.0, 709.0, -1e300]
     tan = [rng.uniform(-1.5707963, 1.5707963) for _ in range(3000)] + [10 ** rng.uniform(-12, 0) for _ in range(500)]
-    tan += [0.0, math.pi / 4, math.nextafter(math.pi / 4, 1.0), math.pi * 250.0 * 1e-3, 1.5707963267948]
+    tan += [0.0, -0.0, math.pi / 4, math.nextafter(math.pi / 4, 1.0), math.pi * 250.0 * 1e-3, 1.5707963267948]
     return {"fracimp_expm1": expm1, "fracimp_tan": tan}
 
 
@@ -88,6 +88,7 @@ def test_special_values():
     assert fracimp_expm1(float("-inf")) == -1.0 and fracimp_expm1(-1e300) == -1.0
     assert fracimp_expm1(800.0) == math.inf and math.isnan(fracimp_expm1(math.nan))
     assert fracimp_expm1(0.0) == 0.0 and fracimp_tan(0.0) == 0.0
+    assert math.copysign(1.0, fracimp_expm1(-0.0)) == math.copysign(1.0, fracimp_tan(-0.0)) == -1.0
     assert fracimp_tan(-0.3) == -fracimp_tan(0.3)
 
 

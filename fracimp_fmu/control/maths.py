@@ -5,8 +5,9 @@ C libraries do not round ``expm1`` or ``tan`` alike (MinGW's ``expm1`` is 2.7e-1
 so the cores do not call them: each function here is a :class:`~.program.Program` of ``+ - * /``,
 comparisons and the exact operations ``fabs``, ``floor`` and ``ldexp`` (IEEE 754 requires them exact, so
 every C library and Python agree), evaluated in a fixed order. Python runs it (:data:`FUNCTIONS`, the names
-a core's program calls); the standalone build writes it as C (``sources/maths.c``). Accuracy: within
-about one ulp of the correctly rounded value (tests/test_maths.py measures it against an exact reference).
+a core's program calls); the standalone build writes it as C (``sources/maths.c``). Accuracy: within 2
+ulps (``expm1``) and 3 ulps (``tan``) of the exact value, mostly correctly rounded (tests/test_maths.py
+measures it against 60-digit decimal arithmetic).
 """
 
 import math
@@ -34,8 +35,8 @@ def _expm1_program():
     # left out are below 2^-60 of r, and r is added last (the polynomial's roundings weigh r^2/2 at most).
     coefs = {f"E{n}": 1.0 / math.factorial(n) for n in range(2, 15)}
     body = [
-        ("=", "y", "x"),  # NaN
-        ("if", "x == x", [
+        ("=", "y", "x"),  # NaN, and 0 with its sign
+        ("if", "x != 0.0", [("if", "x == x", [
             ("if", "x < -38.0", [("=", "y", "-1.0")], [  # e^x below half an ulp of 1
                 ("if", "x > 709.8", [("=", "y", "x * OVER")], [  # beyond the largest double
                     ("=", "k", "0.0"), ("=", "r", "x"),
@@ -47,7 +48,7 @@ def _expm1_program():
                     ("if", "k != 0.0", [("=", "t", "ldexp(1.0, k)"), ("=", "y", "(t - 1.0) + t * e")], []),
                 ]),
             ]),
-        ], []),
+        ], [])], []),
     ]
     consts = {"HALF_LN2": 0.5 * math.log(2.0), "INV_LN2": 1.0 / math.log(2.0), "LN2_HI": _LN2_HI,
               "LN2_LO": _LN2_LO, "OVER": float.fromhex("0x1p1023"), **coefs}
@@ -59,7 +60,7 @@ def _tan_program():
     # parts, exact to 2^-107); Taylor series to a^21 / a^20 (the rest below 2^-60 on [0, pi/4]).
     sines = {f"S{n}": (-1.0) ** (n // 2) / math.factorial(n) for n in range(3, 22, 2)}
     cosines = {f"C{n}": (-1.0) ** (n // 2) / math.factorial(n) for n in range(2, 21, 2)}
-    body = [
+    body = [("=", "y", "z"), ("if", "z != 0.0", [  # 0 with its sign
         ("=", "a", "fabs(z)"),
         ("=", "w", "a"),
         ("if", "a > QUARTER_PI", [("=", "w", "(PIO2_HI - a) + PIO2_LO")], []),
@@ -69,7 +70,7 @@ def _tan_program():
         ("=", "y", "s / c"),
         ("if", "a > QUARTER_PI", [("=", "y", "c / s")], []),
         ("if", "z < 0.0", [("=", "y", "-y")], []),
-    ]
+    ], [])]
     consts = {"QUARTER_PI": math.pi / 4.0, "PIO2_HI": _PIO2_HI, "PIO2_LO": _PIO2_LO, **sines, **cosines}
     return Program("fracimp_tan", ("z",), {}, body, "y", consts)
 
@@ -79,6 +80,6 @@ PROGRAMS = {"fracimp_expm1": _expm1_program(), "fracimp_tan": _tan_program()}
 _BASIC = {"fabs": math.fabs, "floor": lambda v: float(math.floor(v)), "ldexp": lambda v, k: math.ldexp(v, int(k))}
 FUNCTIONS = {name: python_function(program, free=_BASIC) for name, program in PROGRAMS.items()}
 fracimp_expm1 = FUNCTIONS["fracimp_expm1"]
-fracimp_expm1.__doc__ = "``e^x - 1`` of a float, the same bits on every platform (``x = -inf`` gives -1)."
+fracimp_expm1.__doc__ = "``e^x - 1`` of a float, the same bits on every platform (``-inf`` gives -1, ``-0.0`` -0.0)."
 fracimp_tan = FUNCTIONS["fracimp_tan"]
 fracimp_tan.__doc__ = "``tan z`` of a float with ``|z| < pi/2``, the same bits on every platform."
