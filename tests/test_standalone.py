@@ -51,7 +51,8 @@ def _run_random(path, core, n=400, unzipdir=None, params=None):
     f.setupExperiment(startTime=0.0)
     f.enterInitializationMode()
     for name, value in (params or {}).items():
-        (f.setInteger if isinstance(value, int) else f.setReal)([vr[name]], [value])
+        (f.setString if isinstance(value, str) else f.setInteger if isinstance(value, int) else f.setReal)(
+            [vr[name]], [value])
     f.exitInitializationMode()
     ins, outs = [vr[p.name] for p in core.INPUTS], [vr[p.name] for p in core.OUTPUTS]
     multirate = hasattr(core, "fast_period")
@@ -91,11 +92,11 @@ def test_runtime_parameters_are_read_by_the_c(standalone):
 
 def test_set_values_are_built_in(tmp_path):
     """``--set`` values that change the filters are built in (constants), the rest are start values."""
-    params = {"r": 1.0, "K_d": 5000.0, "rate_ratio": 4}
+    params = {"r": 0.75, "K_d": 5000.0}  # a fitted 1/s^0.75 (from the shipped table)
     path = build_model("FractionalImpedance", tmp_path, params)
     md = read_model_description(str(path))
     by_name = {v.name: v for v in md.modelVariables}
-    assert (by_name["r"].causality, by_name["r"].variability, by_name["r"].start) == ("local", "constant", "1.0")
+    assert (by_name["r"].causality, by_name["r"].variability, by_name["r"].start) == ("local", "constant", "0.75")
     assert (by_name["K_d"].causality, by_name["K_d"].variability, by_name["K_d"].start) == \
         ("parameter", "fixed", "5000.0")
     got, want = _run_random(path, control.FractionalImpedance(**params), n=400)
@@ -108,9 +109,11 @@ def test_dob_parameters_that_need_no_fit_are_settable(standalone, built, tmp_pat
     parameters change: the closed loop of the core to 1e-12 (bit for bit where the C library adds in
     numpy's order)."""
     path = standalone["DobPowerAssist"] if not built else build_model("DobPowerAssist", tmp_path, built)
-    for params in ({"M_n": 0.7, "B_n": 1.3, "tau_q": 0.02, "M_m": 0.2, "B_m": 0.5, "A": 80.0}, {"tau_q": 0.003}):
-        got, want = _run_random(path, control.DobPowerAssist(**built, **params), n=500, params=params)
+    for params in ({"M_n": 0.7, "B_n": 1.3, "tau_q": 0.02, "M_m": 0.2, "B_m": 0.5, "A": 80.0}, {"tau_q": 0.003},
+                   {"q": 2.0, "tau_q": 0.004}, {"q": 10.0, "tau_q": 0.001}):  # another Q chain: its own tick
+        got, want = _run_random(path, control.DobPowerAssist(**{**built, **params}), n=500, params=params)
         assert np.all(np.abs(got - want).max(axis=0) <= 1e-12 * np.abs(want).max(axis=0)), params
+    assert "--set DobPowerAssist.q=VALUE" in _refused(path, {"q": 1.5}, at_init=True)  # a fit
 
 
 @pytest.mark.parametrize("name", PRODUCT)
@@ -223,16 +226,32 @@ def test_fracimp_check_with_the_cross_check_passes(tmp_path):
 
 
 def test_a_grunwald_letnikov_build_computes_its_filter_for_any_fractional_r_in_c(tmp_path):
-    """``--set FractionalImpedance.method=gl``: r stays settable, the weights are made in C (bit for bit);
-    r = 0 or 1 (no fractional filter) is refused at initialisation with the rebuild command."""
+    """``--set FractionalImpedance.method=gl``: r stays settable, the weights are made in C (bit for bit),
+    and ``filter_coefficients`` is the text the core gives of the filter in use (the build's before
+    initialisation); r = 0 or 1 (no fractional filter) is refused at initialisation with the rebuild
+    command."""
+    from fracimp_fmu.fmi.slave import filters_json
+
     path = build_model("FractionalImpedance", tmp_path, {"method": "gl"})
     md = read_model_description(str(path))
     r = next(v for v in md.modelVariables if v.name == "r")
+    text = next(v for v in md.modelVariables if v.name == "filter_coefficients").valueReference
     assert (r.causality, r.variability) == ("parameter", "fixed")
-    for value in (0.3, 1.4):
-        params = {"r": value, "K_d": 300.0}
-        got, want = _run_random(path, control.FractionalImpedance(method="gl", **params), n=200, params=params)
+    for value in (0.3, 1.4, 0.5, 0.123456789):
+        params = {"r": value, "K_d": 300.0, **({"f_high": 300.0, "order": 7} if value == 0.3 else {})}
+        core = control.FractionalImpedance(method="gl", **params)
+        got, want = _run_random(path, core, n=200, params=params)
         assert np.array_equal(got, want), value
+        _, f = _slave(path)
+        f.instantiate()
+        f.setupExperiment(startTime=0.0)
+        f.enterInitializationMode()
+        f.setReal([r.valueReference], [value])
+        before = f.getString([text])[0].decode()
+        f.exitInitializationMode()
+        assert f.getString([text])[0].decode() == filters_json(core), value
+        assert before == filters_json(control.FractionalImpedance(method="gl"))  # not prepared yet
+        f.freeInstance()
     from fmpy.fmi1 import FMICallException
 
     _, f = _slave(path)
@@ -244,6 +263,8 @@ def test_a_grunwald_letnikov_build_computes_its_filter_for_any_fractional_r_in_c
         f.exitInitializationMode()
     assert refused.value.status == 3  # fmi2Error
     f.freeInstance()
+    assert "rate_ratio/(2 T_in)" in _refused(path, {"f_high": 1500.0}, at_init=True)  # f_high: checked, unused
+    assert "--set FractionalImpedance.f_low=" in _refused(path, {"f_low": 2.0})  # sizes the memory
 
 
 def _declared(path):
@@ -265,7 +286,8 @@ def _refused(path, params, at_init=False):
     f.enterInitializationMode()
     with pytest.raises(FMICallException) as refused:
         for name, value in params.items():
-            (f.setInteger if isinstance(value, int) else f.setReal)([vr[name]], [value])
+            (f.setString if isinstance(value, str) else f.setInteger if isinstance(value, int) else f.setReal)(
+            [vr[name]], [value])
         f.exitInitializationMode()
     f.freeInstance()
     assert refused.value.status == 3 and at_init == (refused.value.function == "fmi2ExitInitializationMode")
@@ -273,9 +295,10 @@ def _refused(path, params, at_init=False):
 
 
 def test_the_tick_grid_is_settable_where_no_filter_depends_on_it(standalone, tmp_path):
-    """T_in (and the impedance's rate_ratio) without a fractional filter: the grid, the derivative filter
-    and the DOB's discretisations from them in C; the core's numbers (impedance bit for bit, DOB to 1e-12).
-    Values that need a fit are still refused with the rebuild command."""
+    """T_in and rate_ratio without a fractional filter: the grid, the derivative filter, the DOB's
+    discretisations, velocity weights and force history from them in C; the core's numbers (impedance bit
+    for bit, DOB to 1e-12; its rate_ratio alone bit for bit). Values that need a fit are still refused with
+    the rebuild command."""
     spring = build_model("FractionalImpedance", tmp_path / "spring", {"r": 1.0})
     assert _declared(spring)["T_in"] == _declared(spring)["rate_ratio"] == ("parameter", "fixed")
     params = {"T_in": 2e-3, "rate_ratio": 4, "f_d": 150.0}
@@ -290,14 +313,35 @@ def test_the_tick_grid_is_settable_where_no_filter_depends_on_it(standalone, tmp
     assert np.array_equal(got, want)
     assert "0 < f_low < f_high" in _refused(spring, {"f_low": 200.0}, at_init=True)
     assert "rate_ratio/(2 T_in)" in _refused(spring, {"f_high": 600.0, "rate_ratio": 1}, at_init=True)
+    params = {"r": 0.0, "K_d": 40.0, "T_in": 2e-3, "f_d": 150.0}  # the spring build as a damper: no filter
+    got, want = _run_random(spring, control.FractionalImpedance(**params), n=200, params=params)
+    assert np.array_equal(got, want)
+    assert "--set FractionalImpedance.r=VALUE" in _refused(spring, {"r": 0.5}, at_init=True)  # needs a fit
+    params = {"method": "cfe", "r": 0.0}  # checked, unused
+    got, want = _run_random(spring, control.FractionalImpedance(**params), n=100, params=params)
+    assert np.array_equal(got, want)
+    assert "method = 'fit' must be one of multirate, cfe, crone, gl" in _refused(spring, {"method": "fit"})
+    md, f = _slave(spring)
+    method = next(v.valueReference for v in md.modelVariables if v.name == "method")
+    f.instantiate()
+    f.setString([method], ["crone"])
+    assert f.getString([method]) == [b"crone"]
+    f.freeInstance()
 
     dob = standalone["DobPowerAssist"]
-    assert (_declared(dob)["T_in"], _declared(dob)["rate_ratio"]) == (("parameter", "fixed"), ("local", "constant"))
+    assert _declared(dob)["T_in"] == _declared(dob)["rate_ratio"] == ("parameter", "fixed")
     assert "f_high is outside the allowed range (f_low, inf)" in _refused(dob, {"f_high": 0.5}, at_init=True)
     for params in ({"T_in": 2e-3}, {"T_in": 2.5e-4, "tau_q": 0.02, "M_m": 0.2, "f_low": 0.5, "order": 7}):
         got, want = _run_random(dob, control.DobPowerAssist(**params), n=400, params=params)
         assert np.all(np.abs(got - want).max(axis=0) <= 1e-12 * np.abs(want).max(axis=0)), params
-    for params in ({"K_m": 5.0}, {"q": 1.5}, {"rate_ratio": 4}):
+    for params in ({"rate_ratio": 1}, {"rate_ratio": 5}, {"rate_ratio": 64},  # weights, history length
+                   {"r_m": 1.5}):  # K_m = 0: r_m checked, unused
+        got, want = _run_random(dob, control.DobPowerAssist(**params), n=200, params=params)
+        assert np.array_equal(got, want), params
+    params = {"rate_ratio": 64, "T_in": 2e-3}
+    got, want = _run_random(dob, control.DobPowerAssist(**params), n=200, params=params)
+    assert np.all(np.abs(got - want).max(axis=0) <= 1e-12 * np.abs(want).max(axis=0)), params
+    for params in ({"K_m": 5.0},):
         name, value = next(iter(params.items()))
         assert f"fracimp build --standalone --set DobPowerAssist.{name}={value:g}" in _refused(dob, params)
 
@@ -314,4 +358,6 @@ def test_the_tick_grid_is_settable_where_no_filter_depends_on_it(standalone, tmp
     fitted = build_model("DobPowerAssist", tmp_path / "fitted", {"q": 1.5})
     assert _declared(fitted)["T_in"] == ("local", "constant")
     assert "--set DobPowerAssist.T_in=0.002" in _refused(fitted, {"T_in": 2e-3})
+    assert _declared(fitted)["rate_ratio"] == ("local", "constant")  # the fits run at the build's rate
+    assert "--set DobPowerAssist.rate_ratio=4" in _refused(fitted, {"rate_ratio": 4})
     assert _declared(standalone["FractionalImpedance"])["T_in"] == ("local", "constant")  # a fitted 1/s^r

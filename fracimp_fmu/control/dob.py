@@ -10,6 +10,7 @@ Law (DESIGN.md §4, Fig. 9)::
 With the nominal model equal to the plant, the human feels ``v/F_h -> Q P_M`` for ``A >> 1`` (Eq. 15).
 """
 
+import math
 
 import numpy as np
 
@@ -31,8 +32,11 @@ F_LOW, F_HIGH, ORDER = 1.0, 100.0, 3
 def _expm(M):
     """Matrix exponential by scaling and squaring of a Taylor series (numpy only; small, tame matrices)."""
     norm = float(np.max(np.sum(np.abs(M), axis=1))) if M.size else 0.0
-    s = max(0, int(np.ceil(np.log2(norm / 0.25)))) if norm > 0.25 else 0
-    X = M / 2.0**s
+    s = 0
+    if norm > 0.25:  # the least s with norm / 2^s <= 1/4, exactly (frexp, not a C library's log2)
+        mantissa, exponent = math.frexp(norm / 0.25)
+        s = exponent - (mantissa == 0.5)
+    X = M / math.ldexp(1.0, s)
     E = np.eye(M.shape[0])
     term = np.eye(M.shape[0])
     for k in range(1, 18):  # ||X|| <= 1/4: the remainder is below 1e-25
@@ -358,7 +362,7 @@ class DobPowerAssist(MultirateCore):
         pm_phi, pm_g = self._pm_step
         n, npm = len(phi), len(pm_phi)
         qx, px = [f"qx{i}" for i in range(n)], [f"px{i}" for i in range(npm)]
-        consts = {"T_in": self.T_in, "A": self.A, "K_m": self.K_m, "m": m, "c_v": self._c_v,
+        consts = {"T_in": self.T_in, "A": self.A, "K_m": self.K_m, "rate_ratio": m, "c_v": self._c_v,
                   "q_c": c, "q_dv": d_v, "q_dF": d_F, "pm_g": pm_g,
                   **{f"q_phi{i}": row for i, row in enumerate(phi)},
                   **{f"q_gam{i}": row for i, row in enumerate(gam)},
@@ -375,13 +379,13 @@ class DobPowerAssist(MultirateCore):
             # The velocity T_in before the middle of this tick (linear interpolation of the period means):
             # the same lag at every tick, so v moves as smoothly as v_ref does (no ripple at 1/T_in).
             ("=", "v_new", "vbar[0]"), ("=", "v_old", "vbar[1]"),
-            ("=", "v", "v_new + c_v[kc[0] % m] * (v_new - v_old)"),
+            ("=", "v", "v_new + c_v[kc[0] % rate_ratio] * (v_new - v_old)"),
             ("=", "v_ref", "pm[0]"),
             ("=", "F_m", "A * (v_ref - v)"),
             # The DOB compares v with the force that caused it: v (a difference over the last input period,
             # then held) lags the tick by T_in on average, and a force acts from the tick after the one that
             # computed it, so the force enters delayed by T_in + T_fast.
-            ("=", "F_old", f"hist[{m}]"), ("shift", "hist", "F_m"),
+            ("=", "F_old", "hist[rate_ratio]"), ("shift", "hist", "F_m"),
             *[("=", qx[i], f"qi[{i}]") for i in range(n)],
             # mean of Q_int (P_n^-1 v - F_m) over this tick
             ("=", "e", f"{dot([f'q_c[{i}]' for i in range(n)], qx)} + (q_dv * v + q_dF * F_old)"),
@@ -394,7 +398,7 @@ class DobPowerAssist(MultirateCore):
             states["acc"] = ("e_mean", 2, "float")
             states.update(self._qf.states())
             consts.update(self._qf.consts())
-            body += [("if", "sample", [("=", "acc[1]", "acc[0] / m"), ("=", "acc[0]", "0.0")], []),
+            body += [("if", "sample", [("=", "acc[1]", "acc[0] / rate_ratio"), ("=", "acc[0]", "0.0")], []),
                      ("=", "acc[0]", "acc[0] + e"),
                      *self._qf.statements("sample", "acc[1]", "f_hat")]
         if self._int is None:

@@ -15,6 +15,7 @@ from ..fractional.metrics import check_band
 from ..fractional.multirate import MultirateFilter
 from .core import (DAMPING_MAX, F_MIN, FREQ_MAX, MASS_MAX, ORDER_MAX, STIFFNESS_MAX, V_MAX, X_MAX, MultirateCore,
                    Param, Port, TickFilter, check_parameters)
+from .maths import fracimp_tan
 from .program import Program, python_function
 
 __all__ = ["FractionalImpedance", "derivative_filter", "METHODS", "DERIVATIVE_ZETA"]
@@ -46,7 +47,7 @@ def derivative_filter(f_d, T):
         Common monic denominator.
     """
     c = 2.0 / T
-    w = c * math.tan(math.pi * f_d * T)  # pre-warp: the analogue cut-off that maps onto f_d
+    w = c * fracimp_tan(math.pi * f_d * T)  # pre-warp: the analogue cut-off that maps onto f_d
     a = np.array([c * c + 2 * DERIVATIVE_ZETA * w * c + w * w, 2 * (w * w - c * c),
                   c * c - 2 * DERIVATIVE_ZETA * w * c + w * w])
     num = w * w * np.array([[1.0, 2.0, 1.0], [c, 0.0, -c], [c * c, -2 * c * c, c * c]])
@@ -280,17 +281,15 @@ class FractionalImpedance(MultirateCore):
             *_Biquad.statements("dr", "xr[0]", "v_r", "a_r"),
             ("=", "F", "J_n * a_r + B_n * v_r + M_d * e_a + B_d * e_v"),  # (J_n s + B_n) v_ref + ...
         ]
-        if self.r == 1.0:
-            on_sample.append(("=", "F", "F + K_d * e_x"))  # exact I_1: K_d (x_ref - x)
-        elif self.r == 0.0:
-            on_sample.append(("=", "F", "F + K_d * e_v"))
+        if not self.fractional:  # exact I_1: K_d (x_ref - x); I_0 = 1 (r is read at run time in C)
+            on_sample.append(("if", "r == 1.0", [("=", "F", "F + K_d * e_x")], [("=", "F", "F + K_d * e_v")]))
         on_sample += [("=", "hold[0]", "F"), ("=", "hold[1]", "v_r - e_v"), ("=", "hold[2]", "e_v")]
         body = [("if", "sample", on_sample, []),
                 ("=", "F", "hold[0]"), ("=", "v_est", "hold[1]"), ("=", "e_v", "hold[2]")]
         states = {"kc": ("k", 1, "int"), "xr": ("xref", 2, "float"), "hold": ("hold", 3, "float"),
                   "de": ("deriv.e", 2, "float"), "dr": ("deriv.ref", 2, "float")}
         consts = {"T_in": self.T_in, "J_n": self.J_n, "B_n": self.B_n, "M_d": self.M_d, "B_d": self.B_d,
-                  "K_d": self.K_d, **self._de.consts()}
+                  "K_d": self.K_d, "r": self.r, **self._de.consts()}
         if self._Ir is not None:  # Eq. 9: K_d I_r (v_ref - v), fast rate
             body += [*self._Ir.statements("sample", "e_v", "i_r"), ("=", "F", "F + K_d * i_r")]
             states.update(self._Ir.states())

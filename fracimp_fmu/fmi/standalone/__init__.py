@@ -8,7 +8,9 @@ FMUs (:mod:`fracimp_fmu.fmi.build`). Each FMU holds
   contract, whole-state get/set/serialise; ``c/blocks.c``: numerical building blocks computed when the
   parameters are fixed) and the generated model (``model.c``, ``model_config.h``): variables, ranges,
   coefficients and the tick, written from each core's :class:`~fracimp_fmu.control.program.Program`
-  (the same description the Python core runs), listed in the modelDescription's ``SourceFiles``;
+  (the same description the Python core runs), and ``maths.c`` / ``maths.h``, the elementary functions
+  of :mod:`fracimp_fmu.control.maths` (no C library's ``expm1`` or ``tan``), listed in the
+  modelDescription's ``SourceFiles``; ``c/fracimp_fp.h`` turns contraction into fused multiply-adds off;
 * ``binaries/linux64/<Model>.so``: those sources compiled here (``$CC``, else ``gcc`` or ``cc``), C99 only.
 
 FMI 3.0 (``fmi_version=3``): the same generated model, ``c/fmi3.c`` over the FMI 2.0 plumbing (compiled
@@ -17,13 +19,14 @@ with ``clocks`` the controllers have an input clock (``T_in``) and an output clo
 Event Mode (:func:`.description.model_description3`, the header of ``c/fmi3.c``).
 
 What can change when. The fractional filters are made at build time, from the parameters given by
-``--set`` (else the defaults): the parameters they depend on, and those that size the state (the DOB's
-``rate_ratio``: its force history), are ``constant`` variables of the standalone FMU, and a host that
-tries to set one to another value gets ``fmi2Error`` with the command that rebuilds the FMU. The other
-parameters are ``fixed`` (settable until ``fmi2ExitInitializationMode``), checked against the cores'
-ranges in C; what is closed-form is computed in C from them at initialisation (``Model.derived``: the
-derivative filter, the DOB's exact discretisations of Q and P_M, Grünwald-Letnikov weights), so that the
-tick grid (``T_in``, the impedance's ``rate_ratio``) is settable where no fractional filter depends on it
+``--set`` (else the defaults): the parameters they depend on are ``constant`` variables of the
+standalone FMU (a state a parameter sizes has room for its largest value: the DOB's force history), and
+a host that tries to set one to another value gets ``fmi2Error`` with the command that rebuilds the FMU.
+The other parameters are ``fixed`` (settable until ``fmi2ExitInitializationMode``), checked against the
+cores' ranges in C; what is closed-form is computed in C from them at initialisation (``Model.derived``:
+the derivative filter, the DOB's exact discretisations of Q and P_M and velocity weights,
+Grünwald-Letnikov weights), so that the tick grid (``T_in``, ``rate_ratio``) is settable where no
+fractional filter depends on it
 (:func:`tunable_parameters`; not with clocks, whose intervals are declared constant).
 """
 
@@ -38,17 +41,19 @@ import zipfile
 from dataclasses import dataclass, field
 from pathlib import Path
 
+from ...control.core import MultirateCore
+from ...control.dob import Q_MAX
 from ..build import FMU_NAMES, SCRIPTS_DIR, load_slave_class
 from ..slave import _CONTINUITY_TOL, filters_json
 from ..variables import core_variables, is_multirate
-from .cgen import c_array, c_double, c_function, used_names
+from .cgen import c_array, c_double, c_function, c_maths, used_names
 from .description import build_description, model_description, model_description3
 
 __all__ = ["C_DIR", "MODELS", "build_model", "build_standalone", "c_compiler", "compile_sources", "generate_sources",
            "tunable_parameters"]
 
 C_DIR = Path(__file__).with_name("c")
-PLUMBING = ("fmi2.c", "blocks.c", "fmi2_api.h", "fracimp_model.h", "blocks.h")
+PLUMBING = ("fmi2.c", "blocks.c", "fmi2_api.h", "fracimp_model.h", "fracimp_fp.h", "blocks.h")
 # FMI 3.0: c/fmi3.c over the FMI 2.0 plumbing, and the standard's headers (2-Clause BSD, notice inside)
 PLUMBING3 = PLUMBING + ("fmi3.c", "fmi3Functions.h", "fmi3FunctionTypes.h", "fmi3PlatformTypes.h")
 PLATFORM = {2: "linux64", 3: "x86_64-linux"}
@@ -68,35 +73,55 @@ class Model:
     ``d->derived`` from its start (``{out}`` in the call); ``{p:NAME}`` stands for a parameter,
     ``{c:NAME}`` for a built-in value, ``{v:NAME}`` for either, as ``NAME`` is settable or not. At the build's own parameters the C takes the values Python
     computed (the same bits whatever the C library's order of additions). ``checks(core)``: ``(C
-    condition, message)`` pairs refused at initialisation (placeholders as above).
+    condition, message)`` pairs refused at initialisation (placeholders as above); a derived name may
+    be ``(NAME, capacity)``, a row as long as a settable parameter makes it (room for the longest).
+    ``sized(core)``: ``{state key: (parameter, capacity, length)}``, states whose length a settable
+    ``parameter`` gives: ``capacity`` elements in the C state, ``length`` (a C expression of the
+    program's names) shifted, or None (not a history); where ``parameter`` is a constant of the build,
+    the length is the build's.
+    A derived call that reads no settable parameter is left out (its coefficients are the build's).
+    ``variants(core)``: ``(parameter, values, C index)`` where a settable parameter shapes the tick
+    itself: the C has the tick of the core built with each of ``values`` and runs the one at ``C index``
+    (an expression of ``{p}``, the parameter); the derived calls must then put what a value sizes last.
     """
 
     tunable: object
     derived: object = field(default=lambda core: ())
     checks: object = field(default=lambda core: ())
+    sized: object = field(default=lambda core: {})
+    variants: object = field(default=lambda core: None)
 
 
 # The tick grid's parameters: settable where no filter depends on them, except in an FMI 3.0 build with
 # clocks (their intervals are declared constant).
 GRID = ("T_in", "rate_ratio")
+RATE_RATIO_MAX = int(next(p.max for p in MultirateCore.PARAMETERS if p.name == "rate_ratio"))
+Q_LAGS_MAX = int(Q_MAX)  # the DOB's longest Q chain (blocks.h: FRACIMP_MAX_LAGS)
 # The band and order of the fits: settable (checked, unused) where nothing is fitted.
 FIT_BAND = ("f_low", "f_high", "order")
 
 
 def _dob_tunable(core):
-    # tau_q shapes the fitted fractional part of Q: settable only when q is an integer; T_in only when no
-    # part is fitted (the exact discretisations of Q and P_M are computed in C); K_m where P_M keeps its
-    # states: a damper (r_m = 0) or a spring that stays one (r_m = 1, K_m > 0, checked). rate_ratio sizes
-    # the force history (rate_ratio + 1 ticks) the tick is written for: fixed.
+    # tau_q shapes the fitted fractional part of Q: settable only when q is an integer, and so is q (a
+    # tick for each number of lags, Model.variants; a fractional q is refused, checked); the tick grid
+    # only when no part is fitted (the exact discretisations of Q and P_M, the velocity weights are
+    # computed in C, the force history has room for the largest rate_ratio); K_m where P_M keeps its
+    # states: a damper (r_m = 0) or a spring that stays one (r_m = 1, K_m > 0, checked); else r_m where
+    # K_m is a constant 0 (checked, unused).
     from ...control.dob import needs_fit
 
-    return (("A", "M_n", "B_n", "M_m", "B_m") + (("tau_q",) if core.q == int(core.q) else ())
-            + (() if needs_fit(core.parameters()) else ("T_in",) + FIT_BAND)
-            + (("K_m",) if core.r_m == 0.0 or (core.r_m == 1.0 and core.K_m > 0) else ()))
+    k_m = core.r_m == 0.0 or (core.r_m == 1.0 and core.K_m > 0)
+    return (("A", "M_n", "B_n", "M_m", "B_m") + (("tau_q", "q") if core.q == int(core.q) else ())
+            + (() if needs_fit(core.parameters()) else GRID + FIT_BAND)
+            + (("K_m",) if k_m else ("r_m",) if core.K_m == 0.0 else ()))
 
 
 def _dob_checks(core):
     checks = (("!({v:f_high} > {v:f_low})", "f_high is outside the allowed range (f_low, inf) Hz"),)
+    if core.q == int(core.q):
+        checks += (("{p:q} != floor({p:q})",
+                    "a fractional q needs a fit of its fractional part: this standalone FMU was built for an "
+                    "integer q; rebuild it: fracimp build --standalone --set DobPowerAssist.q=VALUE"),)
     if core.r_m == 1.0 and core.K_m > 0.0:
         checks += (("!({p:K_m} > 0.0)",
                     "K_m = 0 removes the spring (r_m = 1) this standalone FMU was built with: K_m must be in (0, "
@@ -105,11 +130,22 @@ def _dob_checks(core):
 
 
 def _dob_derived(core):
+    # the Q chain's coefficients last: their number follows q (Model.variants)
     n, m = len(core._qi_step[0]), len(core._pm_step[0])
     names = ["q_c", "q_dv", "q_dF", *[f"q_phi{i}" for i in range(n)], *[f"q_gam{i}" for i in range(n)],
              *[f"pm_phi{i}" for i in range(m)], "pm_g"]
-    return ((f"fracimp_dob_coefficients({{v:M_n}}, {{v:B_n}}, {{v:tau_q}}, {n}, {{v:M_m}}, {{v:B_m}}, {{v:K_m}}, "
-             f"{{c:r_m}}, {{v:T_in}} / {{v:rate_ratio}}, {{out}})", names),)
+    return (("fracimp_velocity_weights({v:rate_ratio}, {out})", (("c_v", RATE_RATIO_MAX),)),
+            ("fracimp_dob_coefficients({v:M_n}, {v:B_n}, {v:tau_q}, (int){v:q}, {v:M_m}, {v:B_m}, {v:K_m}, "
+             "{c:r_m}, {v:T_in} / {v:rate_ratio}, {out})", names))
+
+
+def _dob_sized(core):
+    # the force history: rate_ratio + 1 ticks; the Q chain: floor(q) lags
+    return {"F_hist": ("rate_ratio", RATE_RATIO_MAX + 1, "rate_ratio + 1"), "qi": ("q", Q_LAGS_MAX, None)}
+
+
+def _dob_variants(core):
+    return "q", tuple(float(n) for n in range(1, Q_LAGS_MAX + 1)), "(int){p} - 1"
 
 
 # Upper bounds that depend on other parameters: (the parameter, the bound at the build's value); where
@@ -133,21 +169,28 @@ def _impedance_derived(core):
 def _impedance_tunable(core):
     # T_in and rate_ratio shape every fractional filter (a fit; the Grünwald-Letnikov memory of
     # 1/(f_low T_in) samples, embedded in rate_ratio fast delays): settable without one only, and so are
-    # the band and order (checked as the core checks them, unused).
-    return (("M_d", "B_d", "K_d", "J_n", "B_n", "f_d") + (("r",) if _gl_runtime(core) else ())
-            + (() if core.fractional else GRID + FIT_BAND))
+    # the band and order (checked as the core checks them, unused), and r, 0 or 1 (the tick
+    # chooses the spring or the damper at run time), and method (one of its choices, unused). A
+    # Grünwald-Letnikov build reads f_low only (its memory): f_high and order are checked, unused.
+    return (("M_d", "B_d", "K_d", "J_n", "B_n", "f_d") + (("r", "f_high", "order") if _gl_runtime(core) else ())
+            + (() if core.fractional else ("r", "method") + GRID + FIT_BAND))
 
 
 def _impedance_checks(core):
     checks = ()
     if not core.fractional:  # the core's checks that read T_in and rate_ratio (FractionalImpedance)
         checks += (("!({p:f_d} < 0.5 / {v:T_in})",
-                    "f_d is outside the allowed range (0, 1/(2 T_in)) Hz (below the input Nyquist frequency)"),
-                   ("!({p:f_low} < {p:f_high})", "f_low and f_high must satisfy 0 < f_low < f_high"),
+                    "f_d is outside the allowed range (0, 1/(2 T_in)) Hz (below the input Nyquist frequency)"),)
+    if not core.fractional or _gl_runtime(core):
+        checks += (("!({v:f_low} < {p:f_high})", "f_low and f_high must satisfy 0 < f_low < f_high"),
                    ("{p:f_high} > {v:rate_ratio} / (2.0 * {v:T_in})",
                     "f_high is above the fast Nyquist frequency rate_ratio/(2 T_in): choose a smaller T_in or a "
                     "larger rate_ratio, or rebuild with another band: fracimp build --standalone --set "
                     "FractionalImpedance.f_high=VALUE"))
+    if not core.fractional:
+        checks += (("!({p:r} == 0.0 || {p:r} == 1.0)",
+                    "a fractional r needs a fractional filter: this standalone FMU was built for r = 0 or 1 (a "
+                    "damper or a spring); rebuild it: fracimp build --standalone --set FractionalImpedance.r=VALUE"),)
     if _gl_runtime(core):
         checks += (("{p:r} == 0.0 || {p:r} == 1.0",
                     "r = 0 (a damper) and r = 1 (a spring) have no fractional filter: this standalone FMU was "
@@ -159,7 +202,8 @@ def _impedance_checks(core):
 MODELS = {
     "MotorPlant": Model(tunable=lambda core: ("M", "B", "x0", "v0")),
     "FractionalImpedance": Model(tunable=_impedance_tunable, derived=_impedance_derived, checks=_impedance_checks),
-    "DobPowerAssist": Model(tunable=_dob_tunable, derived=_dob_derived, checks=_dob_checks),
+    "DobPowerAssist": Model(tunable=_dob_tunable, derived=_dob_derived, checks=_dob_checks, sized=_dob_sized,
+                            variants=_dob_variants),
 }
 
 
@@ -202,13 +246,110 @@ def _c_string(text):
     return json.dumps(text, ensure_ascii=True).replace("?", "\\?")
 
 
+def _derived_layout(spec, core, program, param_index, settable):
+    """Where the derived coefficients of ``program`` (the tick of ``core``) lie in ``d->derived``:
+    ``(index, size, groups)``, ``index``: name -> offset; ``groups``: ``(g, start, built values, call,
+    settable parameters it reads)`` of each call of ``Model.derived`` that reads a settable parameter."""
+    size = lambda value: len(value) if isinstance(value, (list, tuple)) else 1
+    index, total, groups = {}, 0, []
+    for g, (call, names) in enumerate(spec.derived(core)):
+        call = settable(call)
+        used_params = sorted(set(re.findall(r"\{p:(\w+)\}", call)), key=param_index.get)
+        if not used_params:  # nothing it reads is settable: its coefficients stay the build's
+            continue
+        start, baked = total, []
+        for n in names:  # NAME, or (NAME, capacity): a row that a settable parameter sizes
+            n, capacity = n if isinstance(n, tuple) else (n, size(program.consts[n]))
+            index[n] = total
+            value = program.consts[n]
+            value = list(value) if isinstance(value, (list, tuple)) else [value]
+            baked += value + [0.0] * (capacity - len(value))
+            total += capacity
+        groups.append((g, start, baked, call, used_params))
+    return index, total, groups
+
+
+def _bindings(program, param_index, derived_index, file_consts, suffix=""):
+    """C bindings of the coefficients ``program`` reads: settable parameters, derived coefficients, and
+    the others declared at file scope (appended to ``file_consts``, named with ``suffix``)."""
+    runtime = {}
+    used = used_names(program)
+    for cname, value in program.consts.items():
+        if cname not in used:
+            continue
+        integer = isinstance(value, int) and not isinstance(value, bool)
+        if cname in param_index:
+            runtime[cname] = (("const int64_t", f"(int64_t)d->params[{param_index[cname]}]") if integer
+                              else f"d->params[{param_index[cname]}]")
+        elif cname in derived_index:
+            runtime[cname] = (("const double *const", f"d->derived + {derived_index[cname]}")
+                              if isinstance(value, (list, tuple)) else f"d->derived[{derived_index[cname]}]")
+        else:
+            array = isinstance(value, (list, tuple))
+            ctype = "int64_t" if integer else "double"
+            text = c_array(value) if array else str(value) if integer else c_double(value)
+            file_consts.append(f"static const {ctype} {cname}{suffix}{f'[{len(value)}]' if array else ''} = {text};")
+            if suffix:
+                runtime[cname] = (f"const {ctype} *const" if array else f"const {ctype}", cname + suffix)
+    return runtime
+
+
+def _c_text(name, text):
+    """A C char array holding ``text`` (C99 compilers need accept string literals of 4095 characters only)."""
+    data = text.encode() + b"\0"
+    body = ",\n    ".join(", ".join(map(str, data[i:i + 24])) for i in range(0, len(data), 24))
+    return f"static const char {name}[] = {{\n    {body}}};"
+
+
+def _text_function(core, param_index, derived_index, file_consts):
+    """``fracimp_text`` (see fracimp_model.h) and ``TEXT_SIZE``: a Grünwald-Letnikov build with ``r``
+    settable writes the filter in use (``filters_json``'s text for the weights and scale computed in C;
+    the label's ``s^-r`` as ``%g``, as Python's ``:g``) once its parameters are prepared and ``r`` is
+    not the build's; else the build's text."""
+    head = "const char *fracimp_text(const ModelData *d, const VarInfo *v, char *buf, size_t size) {"
+    if "r" not in param_index or not _gl_runtime(core):
+        return "\n".join([head, "    (void)d;", "    (void)buf;", "    (void)size;", "    return v->text;", "}", ""]), 1
+    filt, mark = core._Ir.filter, "\x00"
+    label = filt.label.replace(f"s^-{core.r:g}", "s^-" + mark)
+    if label.count(mark) != 1:
+        raise ValueError(f"cannot find the order in the label {filt.label!r}")
+    entry = {"name": core._Ir.name, **filt.to_dict(), "label": label}
+    entry.update(num=mark, scale=mark)
+    parts = json.dumps([entry]).split(json.dumps(mark))  # [head, middle, tail] around num and scale
+    head_text, middle, tail = parts[0], parts[1], parts[2]
+    label_head, label_tail = tail.split(json.dumps(mark)[1:-1])
+    pieces = {"text_head": head_text + "[", "text_middle": "]" + middle, "text_label": label_head,
+              "text_tail": label_tail}
+    file_consts += [_c_text(name, text) for name, text in pieces.items()]
+    n = len(filt.num)
+    b, scale, r = derived_index["I_r_b"], derived_index["I_r_scale"], f"d->params[{param_index['r']}]"
+    lines = [head, "    char number[32];", "    size_t used = 0;", "    int i;",
+             f"    if (!d->prepared || {r} == {c_double(core.r)}) return v->text;",
+             "    used = fracimp_append(buf, size, used, text_head);",
+             f"    for (i = 0; i < {n}; i++) {{",
+             f"        fracimp_repr(d->derived[{b} + i], number);",
+             "        if (i) used = fracimp_append(buf, size, used, \", \");",
+             "        used = fracimp_append(buf, size, used, number);", "    }",
+             "    used = fracimp_append(buf, size, used, text_middle);",
+             f"    fracimp_repr(d->derived[{scale}], number);",
+             "    used = fracimp_append(buf, size, used, number);",
+             "    used = fracimp_append(buf, size, used, text_label);",
+             f"    sprintf(number, \"%g\", {r});",
+             "    used = fracimp_append(buf, size, used, number);",
+             "    fracimp_append(buf, size, used, text_tail);", "    return buf;", "}", ""]
+    size = sum(len(t.encode()) for t in pieces.values()) + 32 * (n + 2) + 2 * n + 1
+    return "\n".join(lines), size
+
+
 def _core(name, params):
     slave = load_slave_class(SCRIPTS_DIR / f"{name}.py")
     return slave, slave.core(**params)
 
 
-def _state_layout(core):
-    """Offsets of a core's state keys in ``d->fs`` (floats) and ``d->is`` (counters; ``k`` first)."""
+def _state_layout(core, capacity=None):
+    """Offsets of a core's state keys in ``d->fs`` (floats) and ``d->is`` (counters; ``k`` first); a key
+    in ``capacity`` (key -> length) takes that many elements (its largest length at any settable value)."""
+    capacity = capacity or {}
     ints = [key for key in core.state if key in getattr(core, "INTEGER_STATE", ())]
     ints.sort(key=lambda key: key != "k")
     floats = [key for key in core.state if key not in ints and key not in ("u", "y")]
@@ -218,7 +359,7 @@ def _state_layout(core):
         ni += len(core.state[key])
     for key in floats:
         offsets[key] = f"d->fs + {nf}"
-        nf += len(core.state[key])
+        nf += capacity.get(key, len(core.state[key]))
     return offsets, nf, ni
 
 
@@ -235,26 +376,16 @@ def generate_sources(name, params=None, fmi_version=2, clocks=False):
     variables = core_variables(slave.core)
     values = {p.name: getattr(core, p.name) for p in slave.core.PARAMETERS}
     program = core.program() if not multirate else core.tick_program()
-    offsets, nf, ni = _state_layout(core)
-
     tunable = tunable_parameters(name, core, clocks and multirate)
     param_index = {n: i for i, n in enumerate(tunable)}
+    sized = {key: spec for key, spec in MODELS[name].sized(core).items() if spec[0] in param_index}
+    offsets, nf, ni = _state_layout(core, {key: capacity for key, (_, capacity, _) in sized.items()})
     # {v:NAME}: the parameter where it is settable, else the build's value
     settable = lambda text: re.sub(r"\{v:(\w+)\}", lambda m: "{%s:%s}" % ("p" if m.group(1) in param_index else "c",
                                                                           m.group(1)), text)
-    derived_index, calls, file_consts = {}, [], []
-    size = lambda value: len(value) if isinstance(value, (list, tuple)) else 1
-    for g, (call, names) in enumerate(spec.derived(core)):
-        call = settable(call)
-        start = sum(size(program.consts[n]) for n in derived_index)
-        offset = start
-        baked = []
-        for n in names:
-            derived_index[n] = offset
-            value = program.consts[n]
-            baked += list(value) if isinstance(value, (list, tuple)) else [value]
-            offset += size(value)
-        used_params = sorted(set(re.findall(r"\{p:(\w+)\}", call)), key=param_index.get)
+    derived_index, n_derived, groups = _derived_layout(spec, core, program, param_index, settable)
+    calls, file_consts = [], []
+    for g, start, baked, call, used_params in groups:
         text = re.sub(r"\{p:(\w+)\}", lambda m: f"d->params[{param_index[m.group(1)]}]", call)
         text = re.sub(r"\{c:(\w+)\}", lambda m: c_double(getattr(core, m.group(1))), text)
         same = " && ".join(f"d->params[{param_index[p]}] == {c_double(values[p])}" for p in used_params)
@@ -269,23 +400,6 @@ def generate_sources(name, params=None, fmi_version=2, clocks=False):
         checks += [f"if ({cond}) {{", f"    snprintf(msg, size, \"%s\", {_c_string(message)});", "    return 1;", "}"]
     calls = checks + calls
 
-    runtime = {}
-    used = used_names(program)
-    for cname, value in program.consts.items():
-        if cname not in used:
-            continue
-        if cname in param_index:
-            runtime[cname] = f"d->params[{param_index[cname]}]"
-        elif cname in derived_index:
-            runtime[cname] = (("const double *const", f"d->derived + {derived_index[cname]}")
-                              if isinstance(value, (list, tuple)) else f"d->derived[{derived_index[cname]}]")
-        elif isinstance(value, (list, tuple)):
-            file_consts.append(f"static const double {cname}[{len(value)}] = {c_array(value)};")
-        elif isinstance(value, int) and not isinstance(value, bool):
-            file_consts.append(f"static const int64_t {cname} = {value};")
-        else:
-            file_consts.append(f"static const double {cname} = {c_double(value)};")
-
     rows = []
     counts = {"input": 0, "output": 0}
     decls = {p.name: p for p in (*slave.core.INPUTS, *slave.core.PARAMETERS)}
@@ -299,11 +413,13 @@ def generate_sources(name, params=None, fmi_version=2, clocks=False):
             if v.causality == "input":
                 lo, hi, loc, hic = _range(decls[v.name], core, tunable)
         elif v.causality == "calculatedParameter":
-            # as a char array: C99 compilers need accept string literals of 4095 characters only
-            data = filters_json(core).encode() + b"\0"
-            body = ",\n    ".join(", ".join(map(str, data[i:i + 24])) for i in range(0, len(data), 24))
-            file_consts.append(f"static const char text_{v.name}[] = {{\n    {body}}};")
+            file_consts.append(_c_text(f"text_{v.name}", filters_json(core)))
             kind, text = "K_CALCULATED", f"text_{v.name}"
+        elif v.name in param_index and v.type == "String":  # one of its choices, by index
+            kind, index, choices = "K_PARAM", param_index[v.name], decls[v.name].choices
+            value = choices.index(values[v.name])
+            file_consts.append(f"static const char *const choices_{v.name}[] = "
+                               f"{{{', '.join(map(_c_string, choices))}, NULL}};")
         elif v.name in param_index:
             kind, index = "K_PARAM", param_index[v.name]
             lo, hi, loc, hic = _range(decls[v.name], core, tunable)
@@ -314,7 +430,8 @@ def generate_sources(name, params=None, fmi_version=2, clocks=False):
             value = values[v.name]
         rows.append(f"    {{{_c_string(v.name)}, V_{v.type.upper()}, {kind}, {index}, {_c_string(v.unit)}, "
                     f"{_c_bound(lo)}, {_c_bound(hi)}, {int(loc)}, {int(hic)}, {c_double(value)}, "
-                    f"{'NULL' if text is None else text if kind == 'K_CALCULATED' else _c_string(text)}}},")
+                    f"{'NULL' if text is None else text if kind == 'K_CALCULATED' else _c_string(text)}, "
+                    f"{f'choices_{v.name}' if kind == 'K_PARAM' and v.type == 'String' else 'NULL'}}},")
 
     states = {alias: offsets[key] for alias, (key, _, _) in program.states.items()}
     if multirate:
@@ -326,16 +443,39 @@ def generate_sources(name, params=None, fmi_version=2, clocks=False):
                  "    memset(d->outputs, 0, sizeof d->outputs);", "}"]
     else:
         signature = "void fracimp_step(ModelData *d, double h, const double *u, double *y)"
-        runtime.update({a: f"u[{i}]" for i, a in enumerate(program.args[1:])})
         rp = core.reset_program()
         reset = [c_function(rp, "static void reset_program(ModelData *d, double *y)", states,
                             {c: f"d->params[{param_index[c]}]" for c in rp.consts}, "y"),
                  "void fracimp_reset_state(ModelData *d) {", "    reset_program(d, d->outputs);", "}"]
-    step = c_function(program, signature, states, runtime, "y")
+    lengths = {alias: sized[key][2] for alias, (key, _, _) in program.states.items()
+               if key in sized and sized[key][2] is not None}
+    varied = spec.variants(core)
+    if varied is None or varied[0] not in param_index:
+        runtime = _bindings(program, param_index, derived_index, file_consts)
+        if not multirate:
+            runtime.update({a: f"u[{i}]" for i, a in enumerate(program.args[1:])})
+        step = c_function(program, signature, states, runtime, "y", lengths)
+    else:  # one tick per value of a parameter that shapes it (each from the core built with that value)
+        pname, choices, _ = varied
+        step, cases = "", []
+        for value in choices:
+            _, core_v = _core(name, {**params, pname: value})
+            program_v = core_v.tick_program()
+            index_v, size_v, _ = _derived_layout(spec, core_v, program_v, param_index, settable)
+            n_derived = max(n_derived, size_v)
+            tag = str(choices.index(value))
+            step += c_function(program_v, f"static {signature.replace('fracimp_tick', f'tick_{tag}')}", states,
+                               _bindings(program_v, param_index, index_v, file_consts, f"_{tag}"), "y", lengths)
+            step += "\n"
+            cases += [f"    {'default' if value == choices[-1] else f'case {tag}'}:",
+                      f"        tick_{tag}(d, sample, u, y);", "        break;"]
+        index = varied[2].replace("{p}", f"d->params[{param_index[pname]}]")
+        step += "\n".join([f"{signature} {{", f"    switch ({index}) {{", *cases, "    }", "}", ""])
+    text_function, text_size = _text_function(core, param_index, derived_index, file_consts)
     lines = [
         f"/* {name}: generated by fracimp-fmu from the core's tick description; do not edit. */",
         "#include <math.h>", "#include <stdio.h>", "#include <string.h>", '#include "fracimp_model.h"',
-        '#include "blocks.h"', "",
+        '#include "blocks.h"', '#include "maths.h"', "",
         *file_consts, "",
         "const VarInfo fracimp_variables[] = {", *rows, "};",
         f"const size_t fracimp_n_variables = {len(rows)};", "", *reset, "",
@@ -350,7 +490,7 @@ def generate_sources(name, params=None, fmi_version=2, clocks=False):
               "#define MODEL_GUID FRACIMP_GUID",
               f"#define N_INPUTS {len(slave.core.INPUTS)}", f"#define N_OUTPUTS {len(slave.core.OUTPUTS)}",
               f"#define N_PARAMS {len(tunable)}", f"#define N_FSTATE {nf}", f"#define N_ISTATE {ni}",
-              f"#define N_DERIVED {sum(size(program.consts[n]) for n in derived_index)}", f"#define MULTIRATE {int(multirate)}"]
+              f"#define N_DERIVED {n_derived}", f"#define MULTIRATE {int(multirate)}"]
     if multirate:
         from ...control import ticks
 
@@ -369,8 +509,9 @@ def generate_sources(name, params=None, fmi_version=2, clocks=False):
                    f"#define REBUILD_OPTIONS \"--standalone --fmi-version 3{' --clocks' if clocks else ''}\""]
         if clocks and multirate:
             config.append(f"#define INPUT_PERIOD {c_double(core.T_in)}")
-    config.append("#endif")
-    return ({"model.c": model_c, "model_config.h": "\n".join(config) + "\n"}, slave, core, values)
+    model_c += "\n" + text_function
+    config += [f"#define TEXT_SIZE {text_size}", "#endif"]
+    return ({"model.c": model_c, "model_config.h": "\n".join(config) + "\n", **c_maths()}, slave, core, values)
 
 
 def c_compiler():
