@@ -232,18 +232,17 @@ def _usage_error(err, options):
     return UsageError(f"argument {option}: {err}" if option else str(err))
 
 
-FIT_N_MAX = 6  # largest --n of `fracimp fit` (see its help)
-
-
 def _fit_arguments(p):
+    from .control.core import FIT_ORDER_MAX  # the order the cores' fitted filters admit, too
+
     p.add_argument("--kind", choices=("integrator", "differentiator", "lowpass"), default="integrator",
                    help="target: s^-R (default), s^R, or (TAU s + 1)^-R")
     p.add_argument("--order", type=float, required=True, metavar="R",
                    help="fractional order of the target: 0 < R < 2 for s^-R and s^R, R > 0 for the low-pass")
     p.add_argument("--tau", type=float, metavar="TAU", help="time constant [s] of the low-pass (--kind lowpass)")
     p.add_argument("--band", type=float, nargs=2, required=True, metavar=("F_LO", "F_HI"), help="fit band [Hz]")
-    p.add_argument("--n", type=int, default=1, choices=range(1, FIT_N_MAX + 1), metavar="N",
-                   help=f"filter order n, 1 to {FIT_N_MAX} (default 1). Bounded because the search has m n "
+    p.add_argument("--n", type=int, default=1, choices=range(1, FIT_ORDER_MAX + 1), metavar="N",
+                   help=f"filter order n, 1 to {FIT_ORDER_MAX} (default 1). Bounded because the search has m n "
                         f"poles and its budget grows as (m n)^2 (at m = 2: n = 4 about a minute, n = 8 about "
                         f"90 s on 2 cores) and high orders lose precision in double arithmetic (NaN "
                         f"warnings at n = 99)")
@@ -255,7 +254,17 @@ def _fit_arguments(p):
     p.add_argument("--max-out-of-band-db", type=float, metavar="DB",
                    help="keep the gain within DB of the target's from F_HI to the fast Nyquist (default: none)")
     p.add_argument("--json", type=Path, metavar="FILE", help="write the fit (coefficients, errors, provenance) as JSON")
+    p.add_argument("--method", choices=("gspo", "fast"), default="gspo",
+                   help="gspo (default): the full global search (GSPO, then a polish), what the shipped tables "
+                        "and the fast fit's map are made with; fast: the fit an FMU does at start-up "
+                        "(fracimp_fmu.fractional.fastfit: a warm start from the precomputed map, continued and "
+                        "polished, in about a second near the map; GSPO where no warm start is near). The "
+                        "route taken is shown")
     p.add_argument("--no-progress", action="store_true", help="do not show progress")
+
+
+_ROUTES = {"gspo": "GSPO (global search), then a polish", "pso": "PSO (global search), then a polish",
+           "warm-start": "fast fit: a warm start from the precomputed map, continued and polished"}
 
 
 def _fit_report(res):
@@ -268,6 +277,7 @@ def _fit_report(res):
     return "\n".join([
         f"{res.target.label()} on {res.band[0]:g}-{res.band[1]:g} Hz: multirate filter n = {f.order}, "
         f"m = {f.rate_ratio}, T = {f.T:g} s ({res.method}, seed {res.seed}, {res.objective} objective)",
+        f"  route:                     {_ROUTES.get(res.method, res.method)}",
         f"  num, powers of z^-1:       {nums}",
         f"  den, powers of z^-1/{f.rate_ratio}:     {dens}",
         f"  scale:                     {f.scale:.10g}  (the physical filter is scale * num / den)",
@@ -284,6 +294,7 @@ def _fit_report(res):
 @command("fit", "fit a multirate filter to s^-r, s^r or (tau s + 1)^-q with GSPO (paper §II-B)", _fit_arguments)
 def _fit(args):
     from .fractional import differentiator, integrator, lowpass
+    from .fractional.fastfit import fit_fast
     from .fractional.fit import FitProblem, fit_multirate
 
     if (args.kind == "lowpass") != (args.tau is not None):
@@ -307,7 +318,8 @@ def _fit(args):
                 args.json.unlink()
     except OSError as err:
         raise UsageError(f"argument --json: cannot write {str(args.json)!r}: {err.strerror}") from None
-    res = fit_multirate(target, args.band, seed=args.seed, progress=not args.no_progress, **options)
+    fit = fit_fast if args.method == "fast" else fit_multirate
+    res = fit(target, args.band, seed=args.seed, progress=not args.no_progress, **options)
     print(_fit_report(res))
     if args.json:
         args.json.write_text(json.dumps(res.to_dict(), indent=1) + "\n")

@@ -240,3 +240,20 @@ def test_recording_and_baked_table(monkeypatch, fresh_cache):
     with warnings.catch_warnings():
         warnings.simplefilter("error")
         assert cache.baked_table([]) is None
+
+
+def test_a_fit_beyond_the_fit_orders_is_refused_naming_order_and_its_range():
+    from fracimp_fmu.control import DobPowerAssist, FractionalImpedance
+    from fracimp_fmu.control.core import FIT_ORDER_MAX
+
+    for call in (lambda: cache.integrator_filter(0.8, order=FIT_ORDER_MAX + 1),
+                 lambda: cache.lowpass_filter(0.5, 0.01, order=FIT_ORDER_MAX + 1),
+                 lambda: FractionalImpedance(r=0.8, order=FIT_ORDER_MAX + 1),
+                 lambda: DobPowerAssist(q=1.5, order=FIT_ORDER_MAX + 1)):
+        with pytest.raises(ValueError, match=rf"order = {FIT_ORDER_MAX + 1} is outside the allowed range "
+                                             rf"\[1, {FIT_ORDER_MAX}\] \(the orders of a multirate fit\)"):
+            call()
+    assert FractionalImpedance(r=0.8, order=FIT_ORDER_MAX + 1, method="crone").order == FIT_ORDER_MAX + 1
+    for core in (FractionalImpedance, DobPowerAssist):  # declared on the Param (README, modelDescription)
+        (p,) = [p for p in core.PARAMETERS if p.name == "order"]
+        assert f"<= {FIT_ORDER_MAX}" in p.note

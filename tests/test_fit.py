@@ -12,6 +12,7 @@ import pytest
 from scipy import optimize
 
 from fracimp_fmu.fractional import differentiator, evaluate, frequency_grid, integrator, lowpass, published
+from fracimp_fmu.fractional import fastfit
 from fracimp_fmu.fractional.fit import (FitProblem, fit_multirate, poly_from_reflection,
                                         reflection_from_poly)
 from fracimp_fmu.fractional.fit_reference import fit_multirate_de
@@ -221,7 +222,7 @@ def test_cli_fit_prints_the_fit_and_writes_its_json(tmp_path, fit_a):
     assert proc.returncode == 0, proc.stderr
     d = json.loads(out.read_text())
     assert JSON_KEYS <= set(d) and d["num"] == fit_a.filter.num.tolist()  # same seed, same fit
-    assert "J = 1.6826" in proc.stdout and "GSPO" not in proc.stdout  # progress goes to stderr
+    assert "J = 1.6826" in proc.stdout and "fit s^-0.5" not in proc.stdout  # progress goes to stderr
     assert "fit s^-0.5" in proc.stderr
 
 
@@ -242,6 +243,17 @@ def test_cli_bad_input_is_one_line_naming_the_option_with_status_2(args, option)
     assert proc.returncode == 2 and proc.stdout == ""
     lines = proc.stderr.strip().splitlines()
     assert len(lines) == 1 and option in lines[0] and "Traceback" not in proc.stderr
+
+
+def test_cli_fit_method_fast_takes_the_fast_route_and_says_which():
+    problem = ["--order", "0.83", "--band", "1", "100", "--hold-aware", "--max-out-of-band-db", "3", "--no-progress"]
+    fast = _cli(*problem, "--method", "fast")
+    assert fast.returncode == 0, fast.stderr
+    assert "(warm-start, seed 0" in fast.stdout and "route:                     fast fit: a warm start" in fast.stdout
+    expected = fastfit.fit_fast(integrator(0.83), (1.0, 100.0), hold_aware=True, max_out_of_band_db=3.0)
+    assert f"J = {expected.errors.J:.6g}" in fast.stdout  # the library's fast fit, nothing else
+    far = _cli(*problem, "--rate-ratio", "3", "--method", "fast", "--band", "1", "400")  # no near warm start
+    assert far.returncode == 0 and "(gspo, seed 0" in far.stdout and "GSPO (global search)" in far.stdout
 
 
 def test_cli_help_gives_the_ranges_and_why_n_is_bounded():

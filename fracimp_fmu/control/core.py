@@ -28,6 +28,10 @@ X_MAX = 1e6  # m
 V_MAX = 1e6  # m/s
 F_MIN, FREQ_MAX = 1e-3, 1e7  # Hz: band edges and cut-offs
 ORDER_MAX = 20  # order of a fractional approximation
+# Order of a multirate fit (fracimp_fmu.fractional): its search has rate_ratio * order poles and a budget
+# growing as their square (order 4 at rate_ratio 2: about 30 s for a full GSPO, order 8: 90 s), and high
+# orders lose precision in double arithmetic; `fracimp fit --n` and the cores' fitted filters stop here.
+FIT_ORDER_MAX = 6
 
 
 def _interval(lo, hi, lo_open, hi_open):

@@ -14,7 +14,7 @@ With the nominal model equal to the plant, the human feels ``v/F_h -> Q P_M`` fo
 import numpy as np
 
 from . import core
-from .core import (DAMPING_MAX, F_MIN, FREQ_MAX, MASS_MAX, ORDER_MAX, STIFFNESS_MAX, X_MAX, MultirateCore, Param, Port,
+from .core import (DAMPING_MAX, F_MIN, FIT_ORDER_MAX, FREQ_MAX, MASS_MAX, ORDER_MAX, STIFFNESS_MAX, X_MAX, MultirateCore, Param, Port,
                    TickFilter)
 from .program import Program, dot, python_function
 
@@ -259,7 +259,8 @@ class DobPowerAssist(MultirateCore):
         Param("f_low", F_LOW, "Hz", "lower edge of the band of the fractional fits", F_MIN, FREQ_MAX, note="< f_high"),
         Param("f_high", F_HIGH, "Hz", "upper edge of the band of the fractional fits", F_MIN, FREQ_MAX,
               note="> f_low, <= rate_ratio/(2 T_in) when a fit uses it"),
-        Param("order", ORDER, "1", "order of the multirate filters of the fractional parts", 1, ORDER_MAX, int),
+        Param("order", ORDER, "1", "order of the multirate filters of the fractional parts", 1, ORDER_MAX, int,
+              note=f"<= {FIT_ORDER_MAX} where a filter is fitted"),
     )
     INTEGER_STATE = MultirateCore.INTEGER_STATE | {"primed"}
 

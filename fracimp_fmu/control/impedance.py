@@ -13,7 +13,7 @@ from ..param_checks import in_range
 from ..fractional import cache
 from ..fractional.metrics import check_band
 from ..fractional.multirate import MultirateFilter
-from .core import (DAMPING_MAX, F_MIN, FREQ_MAX, MASS_MAX, ORDER_MAX, STIFFNESS_MAX, V_MAX, X_MAX, MultirateCore,
+from .core import (DAMPING_MAX, F_MIN, FIT_ORDER_MAX, FREQ_MAX, MASS_MAX, ORDER_MAX, STIFFNESS_MAX, V_MAX, X_MAX, MultirateCore,
                    Param, Port, TickFilter, check_parameters)
 from .program import Program, python_function
 
@@ -213,7 +213,8 @@ class FractionalImpedance(MultirateCore):
               note="< f_high"),
         Param("f_high", cache.DEFAULT_BAND[1], "Hz", "upper edge of the 1/s^r approximation band", F_MIN, FREQ_MAX,
               note="> f_low, <= rate_ratio/(2 T_in)"),
-        Param("order", cache.DEFAULT_ORDER, "1", "order of the 1/s^r filter", 1, ORDER_MAX, int),
+        Param("order", cache.DEFAULT_ORDER, "1", "order of the 1/s^r filter", 1, ORDER_MAX, int,
+              note=f"<= {FIT_ORDER_MAX} for method = multirate"),
         Param("method", "multirate", "", "approximation of 1/s^r: multirate, cfe, crone or gl", type=str,
               choices=METHODS),
     ) + MultirateCore.PARAMETERS

@@ -34,7 +34,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ..param_checks import in_range, integer_at_least, positive
+from ..param_checks import bounded, in_range, positive
 from .metrics import check_band, evaluate
 from .multirate import MultirateFilter, check_rate
 from .targets import integrator, lowpass
@@ -304,7 +304,18 @@ def _check(r, band, order, T, rate_ratio):
     if r == 1.0:
         raise ValueError("r = 1.0: an integer order needs no fit (use an exact integrator)")
     T, m = _check_rate(T, rate_ratio)
-    return r, check_band(band, T, m), integer_at_least("order", order, 1), T, m
+    return r, check_band(band, T, m), _check_order(order), T, m
+
+
+def _check_order(order):
+    """The order of a multirate fit: an integer in [1, FIT_ORDER_MAX] (control.core, declared on the cores'
+    ``order``)."""
+    from ..control.core import FIT_ORDER_MAX  # here: the control package imports this module
+
+    try:
+        return bounded("order", order, 1, FIT_ORDER_MAX, integer=True)
+    except ValueError as err:
+        raise ValueError(f"{err} (the orders of a multirate fit)") from None
 
 
 def _check_rate(T, rate_ratio):
@@ -351,7 +362,7 @@ def lowpass_filter(q, tau, band=DEFAULT_BAND, order=DEFAULT_ORDER, T=DEFAULT_T, 
     tau = positive("tau", tau, "s")
     T, m = _check_rate(T, rate_ratio)
     band = check_band(band, T, m)
-    return _lookup(lowpass_key(q, tau, band, integer_at_least("order", order, 1), T, m, hold_aware))
+    return _lookup(lowpass_key(q, tau, band, _check_order(order), T, m, hold_aware))
 
 
 def clear_memo():
