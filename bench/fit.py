@@ -18,9 +18,12 @@ Methods, each on the same objective and parametrisation:
 - ``gspo``: :func:`~fracimp_fmu.fractional.fit.fit_multirate`, the full budget of ``fracimp fit`` (on
   the three other problems only: on the paper's bands the map holds its result already).
 
-Then the FMU start-up (a fresh process per start: load, instantiate, initialise, one step) of
-FractionalImpedance with ``r = 0.8, f_high = 80 Hz`` (no shipped fit): cold (empty fit cache), warm (the
-cache filled by the cold start), baked (``fracimp build --set``), against the shipped defaults.
+Then the fast fit on the problems beyond the m = 2 map of ``tests/data/fit_references.json`` (other rate
+ratios, order 4, ``T_in`` far from 1 ms, the DOB's Q part at m = 4), against their stored full GSPO fits
+(made once by ``--references``), and the FMU start-up (a fresh process per start: load, instantiate,
+initialise, one step) of FractionalImpedance with ``r = 0.8, f_high = 80 Hz`` (no shipped fit): cold
+(empty fit cache), warm (the cache filled by the cold start), baked (``fracimp build --set``), and cold
+with ``r = 0.8`` at ``rate_ratio`` 3 and 4 and at order 4, against the shipped defaults.
 
 Prints a table with the ratios (J to the best of DE and multi-start, time to the faster of them; fast J
 to GSPO's), the issue's criteria (printed, never asserted), and writes ``bench/results/fit.json``
@@ -40,7 +43,7 @@ from pathlib import Path
 import numpy as np
 import scipy
 
-from fracimp_fmu.fractional import integrator, published
+from fracimp_fmu.fractional import integrator, lowpass, published
 from fracimp_fmu.fractional.cache import OUT_OF_BAND_DB
 from fracimp_fmu.fractional.fastfit import fit_fast
 from fracimp_fmu.fractional.fit import fit_multirate
@@ -54,9 +57,26 @@ OTHER = {"r0.8 1-100": (0.8, (1.0, 100.0), True, OUT_OF_BAND_DB),
          "r0.37 2-80": (0.37, (2.0, 80.0), True, OUT_OF_BAND_DB),
          "r1.33 0.5-150": (1.33, (0.5, 150.0), True, OUT_OF_BAND_DB)}
 STARTUP = {"r": 0.8, "f_high": 80.0}
+# Cold start-ups beyond the m = 2 map's first families: another rate ratio, order 4 (FractionalImpedance, r = 0.8).
+STARTUP_OFF_MAP = {"cold rate_ratio 3": {"r": 0.8, "rate_ratio": 3}, "cold rate_ratio 4": {"r": 0.8, "rate_ratio": 4},
+                   "cold order 4": {"r": 0.8, "order": 4}}
+REFERENCES_PATH = HERE.parent / "tests" / "data" / "fit_references.json"
 J_TOLERANCE = 1.05  # the fast fit's J at most this times full GSPO's (issue 13)
 STARTUP_FACTOR = 5.0  # a start-up with any admissible filter within this times the shipped default's
 EQUAL = 1e-6  # J equal to this relative tolerance: the same optimum, polished by different local searches
+# Problems beyond the m = 2 map that an FMU may meet (``--references``): the FMUs' objective (hold-aware; for
+# 1/s^r the 3 dB out-of-band limit), other rate ratios, order 4, T_in far from 1 ms, the DOB's Q part.
+# name -> (kind, r or q, tau [s] or None, band [Hz], n, m, T [s])
+REFERENCES = {
+    "r0.8 1-100 n3 m3": ("integrator", 0.8, None, (1.0, 100.0), 3, 3, 1e-3),
+    "r0.8 1-100 n3 m4": ("integrator", 0.8, None, (1.0, 100.0), 3, 4, 1e-3),
+    "r0.8 1-100 n4 m2": ("integrator", 0.8, None, (1.0, 100.0), 4, 2, 1e-3),
+    "r0.5 1-100 n4 m2": ("integrator", 0.5, None, (1.0, 100.0), 4, 2, 1e-3),
+    "r1.3 1-100 n2 m5": ("integrator", 1.3, None, (1.0, 100.0), 2, 5, 1e-3),
+    "r0.8 1-100 n3 m2 T0.1ms": ("integrator", 0.8, None, (1.0, 100.0), 3, 2, 1e-4),
+    "r0.8 1-100 n3 m2 T5ms": ("integrator", 0.8, None, (1.0, 100.0), 3, 2, 5e-3),
+    "q0.5 tau10ms 1-100 n3 m4": ("lowpass", 0.5, 1e-2, (1.0, 100.0), 3, 4, 1e-3),
+}
 
 
 def methods(quick):
@@ -135,16 +155,31 @@ def startup(shown, repeats=3):
         baked = build_fmu(script, tmp / "baked", STARTUP)
         shown.advance(note="built the FMUs")
         out = {}
-        for name, fmu, params in (("shipped defaults", plain, {}), ("cold", plain, STARTUP),
-                                  ("warm cache", plain, STARTUP), ("baked", baked, {})):
-            runs = [_start(fmu, params, env) for _ in range(1 if name == "cold" else repeats)]
+        cases = [("shipped defaults", plain, {}), ("cold", plain, STARTUP), ("warm cache", plain, STARTUP),
+                 ("baked", baked, {})] + [(name, plain, params) for name, params in STARTUP_OFF_MAP.items()]
+        for name, fmu, params in cases:
+            runs = [_start(fmu, params, env) for _ in range(1 if name.startswith("cold") else repeats)]
             best = min(runs, key=lambda run: run["process_s"])
             out[name] = best
             shown.advance(note=f"start-up {name}: {best['process_s']:.2f} s")
     return out
 
 
-def summarise(rows, starts):
+def off_map(shown, path=REFERENCES_PATH):
+    """The fast fit on every stored GSPO reference (``--references``): route, time, J against GSPO's."""
+    rows = []
+    for name, entry in json.loads(path.read_text())["problems"].items():
+        target, band, options = reference_problem(entry)
+        t0 = time.perf_counter()
+        res = fit_fast(target, band, seed=0, **options)
+        wall = time.perf_counter() - t0
+        rows.append({"problem": name, "route": res.method, "seconds": wall, "J": res.errors.J,
+                     "J_gspo": entry["J"], "gspo_seconds": entry["seconds"], "J_to_gspo": res.errors.J / entry["J"]})
+        shown.advance(note=f"{name}: {res.method}, J = {res.errors.J:.6g} in {wall:.2f} s")
+    return rows
+
+
+def summarise(rows, starts, off=()):
     checks = []
     for n, name in sorted({(r["n"], r["problem"]) for r in rows}):
         case = {r["method"]: r for r in rows if (r["n"], r["problem"]) == (n, name)}
@@ -170,7 +205,10 @@ def summarise(rows, starts):
             if name != "shipped defaults":
                 checks.append({"problem": "start-up", "n": None, "name": f"{name} <= {STARTUP_FACTOR:g} x shipped",
                                "ok": run["ratio"] <= STARTUP_FACTOR, "value": run["ratio"]})
-    return {"rows": rows, "startup": starts, "checks": checks}
+    for r in off:
+        checks.append({"problem": r["problem"], "n": None, "name": f"fast J <= {J_TOLERANCE} x full GSPO's (stored)",
+                       "ok": r["J_to_gspo"] <= J_TOLERANCE, "value": r["J_to_gspo"]})
+    return {"rows": rows, "startup": starts, "off_map": list(off), "checks": checks}
 
 
 def table(result):
@@ -180,6 +218,12 @@ def table(result):
         lines.append(f"{r['problem']:>14} {r['n']:>2} {r['method']:>10} {r['route']:>22} {r['J']:>12.6g} "
                      f"{r['J_ratio']:>9.5f} {r['seconds']:>8.2f} {r['time_ratio']:>7.3f}")
     lines.append("  (ref: the best J and the least time of DE and multi-start for the same problem and n)")
+    if result.get("off_map"):
+        lines.append("")
+        lines.append("Fast fit beyond the m = 2 map's first families, against the stored full GSPO (--references):")
+        for r in result["off_map"]:
+            lines.append(f"  {r['problem']:>26}: {r['route']:>10} J = {r['J']:.6g} ({r['J_to_gspo']:.4f}x GSPO's) in "
+                         f"{r['seconds']:.2f} s (GSPO: {r['gspo_seconds']:.1f} s)")
     if result["startup"]:
         lines.append("")
         lines.append("FMU start-up, FractionalImpedance, fresh process (spawn to first step):")
@@ -193,24 +237,61 @@ def table(result):
     return "\n".join(lines)
 
 
+def reference_problem(entry):
+    """``(target, band, options)`` of a reference entry (as :func:`references` writes them)."""
+    target = integrator(entry["x"]) if entry["kind"] == "integrator" else lowpass(entry["x"], entry["tau"])
+    return target, tuple(entry["band_hz"]), dict(order=entry["n"], rate_ratio=entry["m"], T=entry["T"],
+                                                 hold_aware=True, max_out_of_band_db=entry["max_out_of_band_db"])
+
+
+def references(path, names=None):
+    """The full GSPO fit (``fracimp fit``'s budget, seed 0) of every problem in :data:`REFERENCES`, written
+    to ``path`` as the test data of the fast fit off the m = 2 map (slow: minutes per problem)."""
+    names = list(REFERENCES) if names is None else names
+    out = json.loads(path.read_text())["problems"] if path.exists() else {}
+    with Progress("GSPO references", len(names), unit="problems") as shown:
+        for name in names:
+            kind, x, tau, band, n, m, T_in = REFERENCES[name]
+            entry = {"kind": kind, "x": x, "tau": tau, "band_hz": list(band), "n": n, "m": m, "T": T_in,
+                     "max_out_of_band_db": OUT_OF_BAND_DB if kind == "integrator" else None}
+            target, band, options = reference_problem(entry)
+            res = fit_multirate(target, band, seed=0, **options)
+            out[name] = {**entry, "J": res.errors.J, "seconds": res.seconds, "theta": res.theta.tolist()}
+            about = ("full GSPO fits (fracimp_fmu.fractional.fit.fit_multirate, `fracimp fit`'s budget, seed 0, "
+                     "hold-aware; 1/s^r with the FMUs' 3 dB out-of-band limit) of problems beyond the m = 2 map, "
+                     f"made once by `nice -n 10 python bench/fit.py --references {path}`: the fast fit's test data")
+            path.write_text(json.dumps({"about": about, "problems": out}, indent=1) + "\n")
+            shown.advance(note=f"{name}: J = {res.errors.J:.6g} in {res.seconds:.1f} s")
+    return out
+
+
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--quick", action="store_true", help="one band, n = 1, small budgets, no FMU (smoke test)")
     ap.add_argument("--out", type=Path, default=HERE / "results" / "fit.json", help="JSON result file")
     ap.add_argument("--summarise", action="store_true",
                     help="only recompute the ratios and checks of the rows already in --out (no new measurement)")
+    ap.add_argument("--references", type=Path, metavar="FILE",
+                    help="only compute the full GSPO fits of REFERENCES (the fast fit's test data) into FILE")
+    ap.add_argument("--only", nargs="+", metavar="NAME", help="with --references: these problems only")
     args = ap.parse_args(argv)
+    if args.references:
+        references(args.references, args.only)
+        return 0
     if args.summarise:
         old = json.loads(args.out.read_text())
-        result = {**summarise(old["rows"], old["startup"]), "meta": old["meta"]}
+        result = {**summarise(old["rows"], old["startup"], old.get("off_map", ())), "meta": old["meta"]}
         print(table(result))
         args.out.write_text(json.dumps(result, indent=1) + "\n")
         return 0
     n_fits = 4 if args.quick else 4 * (4 * len(PAPER) + 4 * len(OTHER)) - 4 * len(PAPER)
-    with Progress("bench/fit.py", n_fits + (0 if args.quick else 5), unit="steps") as shown:
+    n_off = 0 if args.quick else len(json.loads(REFERENCES_PATH.read_text())["problems"])
+    with Progress("bench/fit.py", n_fits + (0 if args.quick else 5 + len(STARTUP_OFF_MAP) + n_off),
+                  unit="steps") as shown:
         rows = fits(args.quick, shown)
+        off = () if args.quick else off_map(shown)
         starts = {} if args.quick else startup(shown)
-    result = summarise(rows, starts)
+    result = summarise(rows, starts, off)
     result["meta"] = {"quick": args.quick, "python": platform.python_version(), "numpy": np.__version__,
                       "scipy": scipy.__version__, "cpus": os.cpu_count(), "loadavg": os.getloadavg(),
                       "T": T, "rate_ratio": M}

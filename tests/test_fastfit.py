@@ -2,6 +2,7 @@
 worsens, the shipped map is sound, and the fast fit's J matches the full GSPO's on problems off the map."""
 
 import json
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -76,3 +77,24 @@ def test_without_a_near_warm_start_the_route_is_gspo():
     assert fastfit.warm_starts(FitProblem(lowpass(0.5, 0.5), (1.0, 100.0), order=3, hold_aware=True)) == []
     near = fastfit.warm_starts(FitProblem(lowpass(0.5, 0.02), (1.0, 100.0), order=3, hold_aware=True))
     assert near and near[0][1]["tau_norm"] == 10.0  # tau_q / T_in = 20: continued from the mapped 10
+
+
+# Full GSPO fits of problems beyond the m = 2 map's first families, made once (slow) by
+# `python bench/fit.py --references tests/data/fit_references.json`: the independent truth here.
+REFERENCES = json.loads((Path(__file__).parent / "data" / "fit_references.json").read_text())["problems"]
+
+
+def _reference(name):
+    e = REFERENCES[name]
+    target = integrator(e["x"]) if e["kind"] == "integrator" else lowpass(e["x"], e["tau"])
+    return target, tuple(e["band_hz"]), dict(order=e["n"], rate_ratio=e["m"], T=e["T"], hold_aware=True,
+                                             max_out_of_band_db=e["max_out_of_band_db"])
+
+
+@pytest.mark.parametrize("name", ["r0.8 1-100 n3 m4", "r1.3 1-100 n2 m5", "r0.8 1-100 n3 m2 T5ms",
+                                  "q0.5 tau10ms 1-100 n3 m4"])
+def test_where_no_family_serves_a_problem_no_warm_start_is_offered(name):
+    """Another rate ratio than the mapped ones, T_in far from 1 ms (the T_in = 5 ms problem's top edge, in
+    f T, is 5x the map's: continued, it reached 15.8x GSPO's J), the DOB's Q part at m = 4: route "gspo"."""
+    target, band, options = _reference(name)
+    assert fastfit.warm_starts(FitProblem(target, band, **options)) == []

@@ -11,15 +11,18 @@ problems a controller meets are close to one already solved, so :func:`fit_fast`
    only, in the free space of the stability-by-construction parametrisation, so every iterate keeps its
    poles inside the margin circle);
 3. keeps the best. When no family is near (another rate ratio, a band more than :data:`NEAR_BAND` times
-   from every mapped one, an order not in the map) there is no warm start worth following and it runs
-   GSPO with the budget of :func:`~.fit.fit_multirate`, then the same polish (route ``"gspo"``); so it
-   does when the best warm start is poor (its J above :data:`POOR` times the mapped ones it came from).
+   from every mapped one or a top edge more than :data:`NEAR_TOP` times above it, an order not in the
+   map) there is no warm start worth following and it runs GSPO with the budget of
+   :func:`~.fit.fit_multirate`, then the same polish (route ``"gspo"``); so it does when the best warm
+   start is poor (its J above :data:`POOR` times the mapped ones it came from).
 
 ``FitResult.method`` says which route was taken (``"warm-start"`` or ``"gspo"``). Everything here needs
-numpy only: an FMU fits with it where scipy is not installed. ``python -m fracimp_fmu.fractional.fastfit``
+numpy only: an FMU fits with it where scipy is not installed (where it is, the GSPO route ends with
+scipy's BFGS, as :func:`~.fit.fit_multirate` does). ``python -m fracimp_fmu.fractional.fastfit``
 regenerates the map (slow: full GSPO fits, then continuation along the ``r`` grid).
 """
 
+import importlib.util
 import json
 import math
 import sys
@@ -29,7 +32,7 @@ from pathlib import Path
 import numpy as np
 
 from ..progress import Progress
-from .fit import GSPO_DEFAULTS, POLE_MARGIN_DEFAULT, FitProblem, fit_result
+from .fit import GSPO_DEFAULTS, POLE_MARGIN_DEFAULT, FitProblem, fit_result, polish
 from .gspo import gspo_minimize
 from .metrics import K_DEFAULT
 from .targets import integrator, lowpass
@@ -39,8 +42,11 @@ __all__ = ["MAP_PATH", "fit_fast", "lm_polish", "warm_starts"]
 MAP_PATH = Path(__file__).with_name("data") / "warm_starts.json"
 # Continuation: steps of at most this much in r, and this factor on a band edge.
 _R_STEP, _BAND_STEP = 0.05, 1.5
-# A warm start is near when its band edges are within this factor of the problem's (else: route "gspo").
-NEAR_BAND = 10.0
+# A warm start is near when its band edges are within this factor of the problem's (else: route "gspo"),
+# and the problem's top edge is at most NEAR_TOP times the mapped one's (in f T): towards the fast Nyquist
+# the optimum changes its shape (measured, 1/s^r on 1-100 Hz, n = 3, T_in = 2 ms, i.e. the top edge 2x the
+# map's: the continued fits had 1.14x and 3.4x GSPO's J; T_in = 5 ms: 15.8x).
+NEAR_BAND, NEAR_TOP = 10.0, 1.5
 _FIRST_POLISH = 30  # LM iterations for every warm start followed, before the best one is polished on
 # A warm start is poor when the fit it leads to has a J above this many times that of the mapped solutions it
 # came from (measured: continued across a band change, s^-1.33 on 0.5-150 Hz, n = 3, reached 15.8 from
@@ -160,7 +166,7 @@ def warm_starts(problem, count=2):
     found = []
     for fam in _load_map().get(key, []):
         d_band, d_tau = _distance(problem, fam)
-        if max(d_band, d_tau) > math.log(NEAR_BAND):
+        if max(d_band, d_tau) > math.log(NEAR_BAND) or problem.band[1] * problem.T > NEAR_TOP * fam["band_norm"][1]:
             continue
         for p in sorted(fam["points"], key=lambda p: abs(p["x"] - t.order))[:count]:
             dist = abs(p["x"] - t.order) / _R_STEP + (d_band + d_tau) / math.log(_BAND_STEP)
@@ -242,6 +248,11 @@ def _gspo_route(problem, seed, started, progress, warm=None):
         theta, J, n = lm_polish(problem, theta)
         nfev += n
         if best is None or J < best[1]:
+            best = (theta, J)
+    if importlib.util.find_spec("scipy") is not None:  # BFGS (fit.polish) goes on where LM stalls (measured:
+        theta, J, n = polish(problem, best[0])  # the DOB's Q part at m = 4, LM stopped at J = 3e-4 from every
+        nfev += n  # GSPO run, BFGS reached 4.6e-6); without scipy the LM polish is the last
+        if J < best[1]:
             best = (theta, J)
     return fit_result(problem, best[0], method="gspo", seed=seed, nfev=nfev, started=started,
                       J_search=float(np.min(res.run_fun)))
