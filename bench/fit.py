@@ -69,6 +69,8 @@ EQUAL = 1e-6  # J equal to this relative tolerance: the same optimum, polished b
 # name -> (kind, r or q, tau [s] or None, band [Hz], n, m, T [s])
 REFERENCES = {
     "r0.8 1-100 n3 m3": ("integrator", 0.8, None, (1.0, 100.0), 3, 3, 1e-3),
+    "r0.37 2-80 n3 m3": ("integrator", 0.37, None, (2.0, 80.0), 3, 3, 1e-3),
+    "r1.33 1-100 n3 m3": ("integrator", 1.33, None, (1.0, 100.0), 3, 3, 1e-3),
     "r0.8 1-100 n3 m4": ("integrator", 0.8, None, (1.0, 100.0), 3, 4, 1e-3),
     "r0.8 1-100 n4 m2": ("integrator", 0.8, None, (1.0, 100.0), 4, 2, 1e-3),
     "r0.5 1-100 n4 m2": ("integrator", 0.5, None, (1.0, 100.0), 4, 2, 1e-3),

@@ -17,12 +17,12 @@ problems a controller meets are close to one already solved, so :func:`fit_fast`
    start is poor (its J above :data:`POOR` times the mapped ones it came from).
 
 ``FitResult.method`` says which route was taken (``"warm-start"`` or ``"gspo"``). Everything here needs
-numpy only: an FMU fits with it where scipy is not installed (where it is, the GSPO route ends with
-scipy's BFGS, as :func:`~.fit.fit_multirate` does). ``python -m fracimp_fmu.fractional.fastfit``
+numpy only: an FMU fits with it where scipy is not installed, and every host gets the same filter for the
+same problem. ``bfgs=True`` (scipy) ends either route with BFGS, which goes on where LM stalls; the map
+is made with it (build time). ``python -m fracimp_fmu.fractional.fastfit``
 regenerates the map (slow: full GSPO fits, then continuation along the ``r`` grid).
 """
 
-import importlib.util
 import json
 import math
 import sys
@@ -201,11 +201,12 @@ def _follow(problem, point, nfev, window=(10, 1e-4), max_iter=200):
 
 
 def fit_fast(target, band, *, order=1, rate_ratio=2, T=1e-3, seed=0, hold_aware=False, K=K_DEFAULT,
-             pole_margin=POLE_MARGIN_DEFAULT, max_out_of_band_db=None, starts=2, progress=False):
+             pole_margin=POLE_MARGIN_DEFAULT, max_out_of_band_db=None, starts=2, bfgs=False, progress=False):
     """Fit like :func:`~.fit.fit_multirate`, from the map's warm starts where they are near (see module doc).
 
     Parameters are those of :func:`~.fit.fit_multirate`; ``starts`` is the number of nearest mapped
-    solutions followed. ``progress`` shows the route and, on the GSPO route, its iterations.
+    solutions followed; ``bfgs`` ends with scipy's BFGS (:func:`_bfgs`; off: numpy only, as the FMUs fit).
+    ``progress`` shows the route and, on the GSPO route, its iterations.
 
     Returns
     -------
@@ -227,16 +228,24 @@ def fit_fast(target, band, *, order=1, rate_ratio=2, T=1e-3, seed=0, hold_aware=
             shown.advance(note=f"J = {best[1]:.6g}")
     if best is not None:
         theta, J, n = lm_polish(problem, best[0])
-        best, nfev = (theta, J), nfev + n
+        best, nfev = _bfgs(problem, (theta, J), nfev + n) if bfgs else ((theta, J), nfev + n)
     if best is not None and best[1] <= POOR * max(point["J"] for _, point in near):
         return fit_result(problem, best[0], method="warm-start", seed=seed, nfev=nfev, started=started,
                           J_search=best[1])
-    return _gspo_route(problem, seed, started, progress, best)
+    return _gspo_route(problem, seed, started, progress, best, bfgs)
 
 
-def _gspo_route(problem, seed, started, progress, warm=None):
-    """GSPO with the budget of fit_multirate, each run's best polished; ``warm`` (a followed warm start,
-    ``(theta, J)``) is kept if it is better."""
+def _bfgs(problem, best, nfev):
+    """``(best, nfev)`` after BFGS (:func:`~.fit.polish`, scipy) from ``best = (theta, J)``. BFGS goes on
+    where LM stalls: measured, the DOB's Q part at m = 4, LM stopped at J = 3e-4 from every GSPO run, BFGS
+    reached 4.6e-6; s^-0.8 at m = 3 from the map, 1.124 to 1.068 (GSPO: 1.039), in 0.7 s."""
+    theta, J, n = polish(problem, best[0])
+    return ((theta, J) if J < best[1] else best), nfev + n
+
+
+def _gspo_route(problem, seed, started, progress, warm=None, bfgs=False):
+    """GSPO with the budget of fit_multirate, each run's best polished (LM, then BFGS if ``bfgs``); ``warm``
+    (a followed warm start, ``(theta, J)``) is kept if it is better."""
     dim = problem.search_bounds.shape[0]
     options = {**GSPO_DEFAULTS, "swarm": 20 * dim, "max_iter": 150 * dim}
     label = f"fit {problem.target.label()} n={problem.n} (GSPO, no near warm start)"
@@ -249,11 +258,8 @@ def _gspo_route(problem, seed, started, progress, warm=None):
         nfev += n
         if best is None or J < best[1]:
             best = (theta, J)
-    if importlib.util.find_spec("scipy") is not None:  # BFGS (fit.polish) goes on where LM stalls (measured:
-        theta, J, n = polish(problem, best[0])  # the DOB's Q part at m = 4, LM stopped at J = 3e-4 from every
-        nfev += n  # GSPO run, BFGS reached 4.6e-6); without scipy the LM polish is the last
-        if J < best[1]:
-            best = (theta, J)
+    if bfgs:
+        best, nfev = _bfgs(problem, best, nfev)
     return fit_result(problem, best[0], method="gspo", seed=seed, nfev=nfev, started=started,
                       J_search=float(np.min(res.run_fun)))
 
@@ -263,11 +269,14 @@ def _gspo_route(problem, seed, started, progress, warm=None):
 # The FMUs' default band, objective and limit (fractional.cache; the DOB's Q filter: no limit, tau_q / T =
 # 10), and the paper's three bands in the paper's objective (fast-rate, no limit).
 FAMILIES = (
-    ("integrator", None, (1e-3, 0.1), 2, (1, 2, 3), True, 3.0),  # n = 4: measured up to 1.7x GSPO's J
+    # n = 4 is left out: made again with bridging and BFGS, still 1.26x GSPO's J at r = 0.8, and J jumps
+    # 10-100x between neighbours over r = 1.55-1.9
+    ("integrator", None, (1e-3, 0.1), 2, (1, 2, 3), True, 3.0),
     ("integrator", None, (0.05, 0.5), 2, (1, 2, 3, 4), False, None),
     ("integrator", None, (1e-3, 0.05), 2, (1, 2, 3, 4), False, None),
     ("integrator", None, (1e-3, 0.5), 2, (1, 2, 3, 4), False, None),
     ("lowpass", 10.0, (1e-3, 0.1), 2, (3,), True, None),
+    ("integrator", None, (1e-3, 0.1), 3, (3,), True, 3.0),  # rate_ratio 3, the FMUs' default order
 )
 
 
@@ -326,17 +335,14 @@ def regenerate_family(kind, tau_norm, band_norm, m, n, hold_aware, oob, *, progr
 def bridge_family(fam, reach=5, progress=True):
     """Improve a family of the map: every point is also continued from the points up to ``reach`` grid
     steps away (adjacent sweeps miss a better basin that a neighbour two or more steps off sits in; measured
-    on n = 4, r = 1.3: J 0.87 from the sweeps, the neighbours at 1.2 and 1.25 had 0.10 and 0.07). Returns
-    the family with each point the best reached (a new dict)."""
+    on n = 4, r = 1.3: J 0.87 from the sweeps, the neighbours at 1.2 and 1.25 had 0.10 and 0.07), then
+    polished (:func:`polish_family`). Returns the family with each point the best reached (a new dict)."""
     T = 1e-3
-    band = (fam["band_norm"][0] / T, fam["band_norm"][1] / T)
     pts = [dict(p) for p in fam["points"]]
     label = f"bridge {fam['kind']} n={fam['order']} band {fam['band_norm'][0]:g}-{fam['band_norm'][1]:g}"
     with Progress(label, len(pts), unit="points", enabled=progress) as shown:
         for i, p in enumerate(pts):
-            problem = FitProblem(_target(fam["kind"], p["x"], fam["tau_norm"], T), band, order=fam["order"],
-                                 rate_ratio=fam["rate_ratio"], T=T, hold_aware=fam["hold_aware"],
-                                 max_out_of_band_db=fam["max_out_of_band_db"])
+            problem = _family_problem(fam, p["x"], T)
             for j in range(max(0, i - reach), min(len(pts), i + reach + 1)):
                 if abs(j - i) < 2:
                     continue
@@ -344,6 +350,26 @@ def bridge_family(fam, reach=5, progress=True):
                 theta, J, _ = _follow(problem, point, 0, window=None)
                 if J < p["J"]:
                     p.update(theta=theta.tolist(), J=J)
+            shown.advance(note=f"r = {p['x']:g}: J = {p['J']:.4g}")
+    return polish_family({**fam, "points": pts}, progress=progress)
+
+
+def _family_problem(fam, x, T=1e-3):
+    return FitProblem(_target(fam["kind"], x, fam["tau_norm"], T), (fam["band_norm"][0] / T, fam["band_norm"][1] / T),
+                      order=fam["order"], rate_ratio=fam["rate_ratio"], T=T, hold_aware=fam["hold_aware"],
+                      max_out_of_band_db=fam["max_out_of_band_db"])
+
+
+def polish_family(fam, progress=True):
+    """Every point of a family of the map polished by BFGS (:func:`_bfgs`, scipy: build time), kept where
+    better (measured on the m = 3 family: r = 0.15 from J = 0.345 to 0.193). Returns a new dict."""
+    pts = [dict(p) for p in fam["points"]]
+    lo, hi = fam["band_norm"]
+    label = f"polish {fam['kind']} n={fam['order']} m={fam['rate_ratio']} band {lo:g}-{hi:g}"
+    with Progress(label, len(pts), unit="points", enabled=progress) as shown:
+        for p in pts:
+            theta, J = _bfgs(_family_problem(fam, p["x"]), (np.asarray(p["theta"]), p["J"]), 0)[0]
+            p.update(theta=np.asarray(theta).tolist(), J=float(J))
             shown.advance(note=f"r = {p['x']:g}: J = {p['J']:.4g}")
     return {**fam, "points": pts}
 
@@ -369,7 +395,9 @@ def write_map(families, path=MAP_PATH):
 
 
 if __name__ == "__main__":
-    if len(sys.argv) == 2:  # bridge one family given as a JSON file, to stdout (families made before bridging)
+    if sys.argv[1:] == ["--polish"]:  # polish every family of the shipped map in place
+        write_map([polish_family(fam) for fams in _load_map().values() for fam in fams])
+    elif len(sys.argv) == 2:  # bridge one family given as a JSON file, to stdout (families made before bridging)
         print(json.dumps(bridge_family(json.loads(Path(sys.argv[1]).read_text()))))
     elif len(sys.argv) == 3:  # one family of FAMILIES and one order, as JSON, to stdout: for parallel runs
         fam = FAMILIES[int(sys.argv[1])]
