@@ -35,6 +35,19 @@ def test_the_polish_never_worsens_and_keeps_the_poles_inside_the_margin():
         assert np.all(np.abs(out[p.n:]) <= 1.0) and p.filter(out).is_stable(margin=p.pole_margin / 2)
 
 
+def test_the_numpy_bfgs_goes_on_where_lm_stalls_as_far_as_scipys():
+    from fracimp_fmu.fractional.fit import polish
+
+    p = FitProblem(integrator(0.37), (2.0, 80.0), order=3, rate_ratio=2, T=1e-3, hold_aware=True,
+                   max_out_of_band_db=3.0)
+    theta, J_lm, _ = fastfit.lm_polish(p, fastfit._follow(p, fastfit.warm_starts(p)[0][1], 0)[0])
+    out, J, nfev = fastfit.bfgs_polish(p, theta)
+    J_scipy = polish(p, theta)[1]  # scipy's BFGS, the same objective and gradient
+    assert J < 0.97 * J_lm and J <= J_scipy * (1 + 1e-5), (J_lm, J, J_scipy)  # measured: 0.956 J_lm
+    assert J == pytest.approx(p(out[None])[0], rel=1e-8) and p.filter(out).is_stable(margin=p.pole_margin / 2)
+    assert fastfit.bfgs_polish(p, out)[1] <= J  # never worse
+
+
 def test_the_shipped_map_is_sound():
     doc = json.loads(fastfit.MAP_PATH.read_text())
     kinds = {(f["kind"], f["order"], tuple(f["band_norm"]), f["hold_aware"]) for f in doc["families"]}

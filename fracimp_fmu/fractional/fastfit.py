@@ -18,8 +18,8 @@ problems a controller meets are close to one already solved, so :func:`fit_fast`
 
 ``FitResult.method`` says which route was taken (``"warm-start"`` or ``"gspo"``). Everything here needs
 numpy only: an FMU fits with it where scipy is not installed, and every host gets the same filter for the
-same problem. ``bfgs=True`` (scipy) ends either route with BFGS, which goes on where LM stalls; the map
-is made with it (build time). ``python -m fracimp_fmu.fractional.fastfit``
+same problem. Either route ends with :func:`bfgs_polish` (numpy), which goes on where LM stalls.
+``python -m fracimp_fmu.fractional.fastfit``
 regenerates the map (slow: full GSPO fits, then continuation along the ``r`` grid).
 """
 
@@ -32,12 +32,12 @@ from pathlib import Path
 import numpy as np
 
 from ..progress import Progress
-from .fit import GSPO_DEFAULTS, POLE_MARGIN_DEFAULT, FitProblem, fit_result, polish
+from .fit import GSPO_DEFAULTS, POLE_MARGIN_DEFAULT, FitProblem, fit_result
 from .gspo import gspo_minimize
 from .metrics import K_DEFAULT
 from .targets import integrator, lowpass
 
-__all__ = ["MAP_PATH", "fit_fast", "lm_polish", "warm_starts"]
+__all__ = ["MAP_PATH", "bfgs_polish", "fit_fast", "lm_polish", "warm_starts"]
 
 MAP_PATH = Path(__file__).with_name("data") / "warm_starts.json"
 # Continuation: steps of at most this much in r, and this factor on a band edge.
@@ -109,6 +109,58 @@ def lm_polish(problem, theta, *, max_iter=200, ftol=1e-12, window=(10, 1e-4), h=
                                     and history[-1 - window[0]] - J <= window[1] * J):
                 break
     return (problem.from_free(phi), J, nfev) if J < J0 else (theta, J0, nfev)
+
+
+def bfgs_polish(problem, theta, *, max_iter=500, gtol=1e-9, h=1e-7):
+    """BFGS on ``problem`` from ``theta`` in the free space, numpy only; returns ``(theta, J, nfev)``.
+
+    Where LM stalls, BFGS goes on (measured: s^-0.37 on 2-80 Hz, n = 3, the FMUs' objective: LM stopped at
+    J = 0.01685, this reaches 0.01544 in 2300 evaluations, as scipy's BFGS does in 2500). The gradient is a
+    central difference (one batch of ``2 D + 1`` points, as :func:`~.fit.polish`); the line search tries
+    the step times 2^10 down to 2^-49 in one batch and takes the best (near an exact line search: the
+    valleys here are steep and narrow); the inverse Hessian starts as the identity and is not rescaled
+    (measured: rescaled by the first step's curvature it shrank every later step to nothing). Stops when
+    the gradient is below ``gtol``, no step decreases ``J``, or after ``max_iter`` iterations. Never
+    returns a worse point than ``theta``.
+    """
+    theta = np.asarray(theta, dtype=float)
+    J0 = float(problem(theta[None, :])[0])
+    phi = problem.to_free(theta)
+    D = phi.size
+    eye, ts = h * np.eye(D), 2.0 ** np.arange(10, -50, -1)
+    with np.errstate(all="ignore"):
+        f = problem(problem.from_free(np.vstack([phi, phi + eye, phi - eye])))
+        nfev = f.size
+        if not np.all(np.isfinite(f)):
+            return theta, J0, nfev
+        J, g, H = float(f[0]), (f[1 : D + 1] - f[D + 1 :]) / (2 * h), np.eye(D)
+        for _ in range(max_iter):
+            if not np.max(np.abs(g)) > gtol:
+                break
+            d = -H @ g
+            if not g @ d < 0:
+                H, d = np.eye(D), -g
+            Jt = problem(problem.from_free(phi + ts[:, None] * d))
+            nfev += ts.size
+            Jt = np.where(np.isfinite(Jt), Jt, np.inf)
+            best = int(np.argmin(Jt))
+            if not Jt[best] < J:
+                break
+            step = ts[best] * d
+            f = problem(problem.from_free(np.vstack([phi + step, phi + step + eye, phi + step - eye])))
+            nfev += f.size
+            if not np.all(np.isfinite(f)):
+                break
+            g_new = (f[1 : D + 1] - f[D + 1 :]) / (2 * h)
+            y, sy = g_new - g, float(step @ (g_new - g))
+            phi, J, g = phi + step, float(f[0]), g_new
+            if sy > 1e-300:
+                rho = 1.0 / sy
+                V = np.eye(D) - rho * np.outer(step, y)
+                H = V @ H @ V.T + rho * np.outer(step, step)
+    out = problem.from_free(phi)
+    J = float(problem(out[None, :])[0])  # alone: a row's J in a batch differs in the last digits
+    return (out, J, nfev + 1) if J < J0 else (theta, J0, nfev + 1)
 
 
 # -- the map of solved problems --------------------------------------------------------------------------
@@ -201,11 +253,11 @@ def _follow(problem, point, nfev, window=(10, 1e-4), max_iter=200):
 
 
 def fit_fast(target, band, *, order=1, rate_ratio=2, T=1e-3, seed=0, hold_aware=False, K=K_DEFAULT,
-             pole_margin=POLE_MARGIN_DEFAULT, max_out_of_band_db=None, starts=2, bfgs=False, progress=False):
+             pole_margin=POLE_MARGIN_DEFAULT, max_out_of_band_db=None, starts=2, progress=False):
     """Fit like :func:`~.fit.fit_multirate`, from the map's warm starts where they are near (see module doc).
 
     Parameters are those of :func:`~.fit.fit_multirate`; ``starts`` is the number of nearest mapped
-    solutions followed; ``bfgs`` ends with scipy's BFGS (:func:`_bfgs`; off: numpy only, as the FMUs fit).
+    solutions followed.
     ``progress`` shows the route and, on the GSPO route, its iterations.
 
     Returns
@@ -228,23 +280,16 @@ def fit_fast(target, band, *, order=1, rate_ratio=2, T=1e-3, seed=0, hold_aware=
             shown.advance(note=f"J = {best[1]:.6g}")
     if best is not None:
         theta, J, n = lm_polish(problem, best[0])
-        best, nfev = _bfgs(problem, (theta, J), nfev + n) if bfgs else ((theta, J), nfev + n)
+        theta, J, n2 = bfgs_polish(problem, theta)
+        best, nfev = (theta, J), nfev + n + n2
     if best is not None and best[1] <= POOR * max(point["J"] for _, point in near):
         return fit_result(problem, best[0], method="warm-start", seed=seed, nfev=nfev, started=started,
                           J_search=best[1])
-    return _gspo_route(problem, seed, started, progress, best, bfgs)
+    return _gspo_route(problem, seed, started, progress, best)
 
 
-def _bfgs(problem, best, nfev):
-    """``(best, nfev)`` after BFGS (:func:`~.fit.polish`, scipy) from ``best = (theta, J)``. BFGS goes on
-    where LM stalls: measured, the DOB's Q part at m = 4, LM stopped at J = 3e-4 from every GSPO run, BFGS
-    reached 4.6e-6; s^-0.8 at m = 3 from the map, 1.124 to 1.068 (GSPO: 1.039), in 0.7 s."""
-    theta, J, n = polish(problem, best[0])
-    return ((theta, J) if J < best[1] else best), nfev + n
-
-
-def _gspo_route(problem, seed, started, progress, warm=None, bfgs=False):
-    """GSPO with the budget of fit_multirate, each run's best polished (LM, then BFGS if ``bfgs``); ``warm``
+def _gspo_route(problem, seed, started, progress, warm=None):
+    """GSPO with the budget of fit_multirate, each run's best polished (LM, then BFGS on the best); ``warm``
     (a followed warm start, ``(theta, J)``) is kept if it is better."""
     dim = problem.search_bounds.shape[0]
     options = {**GSPO_DEFAULTS, "swarm": 20 * dim, "max_iter": 150 * dim}
@@ -258,8 +303,8 @@ def _gspo_route(problem, seed, started, progress, warm=None, bfgs=False):
         nfev += n
         if best is None or J < best[1]:
             best = (theta, J)
-    if bfgs:
-        best, nfev = _bfgs(problem, best, nfev)
+    theta, J, n = bfgs_polish(problem, best[0])
+    best, nfev = (theta, J), nfev + n
     return fit_result(problem, best[0], method="gspo", seed=seed, nfev=nfev, started=started,
                       J_search=float(np.min(res.run_fun)))
 
@@ -361,14 +406,14 @@ def _family_problem(fam, x, T=1e-3):
 
 
 def polish_family(fam, progress=True):
-    """Every point of a family of the map polished by BFGS (:func:`_bfgs`, scipy: build time), kept where
-    better (measured on the m = 3 family: r = 0.15 from J = 0.345 to 0.193). Returns a new dict."""
+    """Every point of a family of the map polished by :func:`bfgs_polish` (measured on the m = 3 family:
+    r = 0.15 from J = 0.345 to 0.193). Returns a new dict."""
     pts = [dict(p) for p in fam["points"]]
     lo, hi = fam["band_norm"]
     label = f"polish {fam['kind']} n={fam['order']} m={fam['rate_ratio']} band {lo:g}-{hi:g}"
     with Progress(label, len(pts), unit="points", enabled=progress) as shown:
         for p in pts:
-            theta, J = _bfgs(_family_problem(fam, p["x"]), (np.asarray(p["theta"]), p["J"]), 0)[0]
+            theta, J, _ = bfgs_polish(_family_problem(fam, p["x"]), p["theta"])
             p.update(theta=np.asarray(theta).tolist(), J=float(J))
             shown.advance(note=f"r = {p['x']:g}: J = {p['J']:.4g}")
     return {**fam, "points": pts}
