@@ -95,7 +95,7 @@ def test_without_a_near_warm_start_the_route_is_gspo():
 # Full GSPO fits of problems beyond the m = 2 map's first families, made once (slow) by
 # `python bench/fit.py --references tests/data/fit_references.json`: the independent truth here.
 REFERENCES = json.loads((Path(__file__).parent / "data" / "fit_references.json").read_text())["problems"]
-SERVED = ["r0.8 1-100 n3 m3"]  # by the map's m = 3 family (off its grid: see bench/fit.py, 1.10x and 1.32x)
+SERVED = ["r0.8 1-100 n3 m3", "r0.37 2-80 n3 m3"]  # by the map's m = 3 family (r = 1.33: 1.32x, see bench/fit.py)
 
 
 def _reference(name):
