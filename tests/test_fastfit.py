@@ -95,7 +95,8 @@ def test_without_a_near_warm_start_the_route_is_gspo():
 # Full GSPO fits of problems beyond the m = 2 map's first families, made once (slow) by
 # `python bench/fit.py --references tests/data/fit_references.json`: the independent truth here.
 REFERENCES = json.loads((Path(__file__).parent / "data" / "fit_references.json").read_text())["problems"]
-SERVED = ["r0.8 1-100 n3 m3", "r0.37 2-80 n3 m3"]  # by the map's m = 3 family (r = 1.33: 1.32x, see bench/fit.py)
+SERVED = ["r0.8 1-100 n3 m3", "r0.37 2-80 n3 m3",  # the map's m = 3 family (r = 1.33: 1.32x, see bench/fit.py)
+          "r0.8 1-100 n3 m4", "r0.6 1-100 n3 m4", "r0.8 1-100 n2 m4", "q0.5 tau10ms 1-100 n3 m4"]  # padded m = 2
 
 
 def _reference(name):
@@ -113,11 +114,10 @@ def test_off_the_first_families_the_fast_fit_is_as_good_as_the_stored_full_gspo(
     assert res.errors.J <= 1.05 * REFERENCES[name]["J"], (res.errors.J, REFERENCES[name]["J"])
 
 
-@pytest.mark.parametrize("name", ["r0.8 1-100 n3 m4", "r1.3 1-100 n2 m5", "r0.8 1-100 n4 m2", "r0.8 1-100 n3 m2 T5ms",
-                                  "q0.5 tau10ms 1-100 n3 m4"])
+@pytest.mark.parametrize("name", ["r0.8 1-100 n2 m3", "r1.3 1-100 n2 m5", "r0.8 1-100 n4 m2", "r0.8 1-100 n3 m2 T5ms"])
 def test_where_no_family_serves_a_problem_no_warm_start_is_offered(name):
-    """Another rate ratio than the mapped ones, order 4 in the FMUs' objective, T_in far from 1 ms (the
-    T_in = 5 ms problem's top edge, in f T, is 5x the map's: continued, it reached 15.8x GSPO's J), the
-    DOB's Q part at m = 4: route "gspo"."""
+    """A rate ratio neither mapped nor padded from m = 2 (padded, m = 3, n = 2 reached 13x GSPO's J), order 4
+    in the FMUs' objective, T_in far from 1 ms (the T_in = 5 ms problem's top edge, in f T, is 5x the map's:
+    continued, it reached 15.8x GSPO's J): route "gspo"."""
     target, band, options = _reference(name)
     assert fastfit.warm_starts(FitProblem(target, band, **options)) == []

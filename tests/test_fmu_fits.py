@@ -160,8 +160,9 @@ def test_an_fmu_fits_at_start_up_with_numpy_only(fmus, tmp_path):
     assert len(list((tmp_path / "cache" / "fits").glob("*.json"))) == 1
 
 
-def test_an_fmu_at_rate_ratio_3_fits_from_the_map_not_by_gspo(fmus, tmp_path):
-    got = _start(fmus["FractionalImpedance"], tmp_path / "cache", {"r": 0.8, "rate_ratio": 3})
+@pytest.mark.parametrize("m", [3, 4])
+def test_an_fmu_at_rate_ratio_3_or_4_fits_from_the_map_not_by_gspo(fmus, tmp_path, m):
+    got = _start(fmus["FractionalImpedance"], tmp_path / "cache", {"r": 0.8, "rate_ratio": m})
     assert got["statuses"]["exit"] == 0 and got["step"] == 0
-    (fitted,) = [m for m in _messages(got) if m.startswith("fitted s^-0.8")]
-    assert "rate_ratio = 3: warm-start route" in fitted, fitted
+    (fitted,) = [msg for msg in _messages(got) if msg.startswith("fitted s^-0.8")]
+    assert f"rate_ratio = {m}: warm-start route" in fitted, fitted

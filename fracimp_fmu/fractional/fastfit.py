@@ -52,6 +52,13 @@ _FIRST_POLISH = 30  # LM iterations for every warm start followed, before the be
 # came from (measured: continued across a band change, s^-1.33 on 0.5-150 Hz, n = 3, reached 15.8 from
 # mapped J of 0.3, where GSPO finds 7.4): then the GSPO route runs.
 POOR = 2.0
+# At these rate ratios a problem without a mapped family at its own is started from the rate ratio 2 family,
+# its denominator padded with zero reflection coefficients (the m = 2 filter, then polished at m), from the
+# PAD_STARTS nearest points (and no POOR rule: J at m = 2 says nothing of J at m). Measured in the FMUs'
+# objective on 1-100 Hz, J to GSPO's: m = 4, s^-0.8 n = 3 1.01x (the two nearest points alone: 1.07x),
+# s^-0.6 n = 3 1.00x, s^-0.8 n = 2 1.00x, in 1-3 s (GSPO: 40-115 s), the DOB's Q part 0.66x; but m = 3,
+# n = 2: 13x, m = 5, n = 2: 1.25x (and padded from the m = 3 family, m = 4: 1.23x).
+RATE_PAD, PAD_STARTS = (4,), 4
 _map = None
 
 
@@ -207,22 +214,28 @@ def warm_starts(problem, count=2):
     """The nearest mapped solutions for ``problem``: a list of ``(distance, point)``, nearest first.
 
     ``point`` is a map entry (``x`` = the target's order, ``theta``, ``J``) with its family's
-    ``band_norm`` and ``tau_norm``; the distance counts continuation steps: ``|dx| / 0.05`` plus the band
-    and ``tau`` distances (:func:`_distance`) over ``log 1.5``. Families whose band edges or ``tau`` are
-    more than :data:`NEAR_BAND` times off are not near. ``count`` points per family.
+    ``band_norm``, ``tau_norm`` and ``rate_ratio``; the distance counts continuation steps: ``|dx| / 0.05``
+    plus the band and ``tau`` distances (:func:`_distance`) over ``log 1.5``. Families whose band edges or
+    ``tau`` are more than :data:`NEAR_BAND` times off are not near. ``count`` points per family. Where the
+    map has no family at the problem's rate ratio and it is in :data:`RATE_PAD`, the points come from the
+    rate ratio 2 family (:func:`_follow` pads them).
     """
     t = problem.target
     if t.kind not in ("integrator", "lowpass"):
         return []
     key = _family_key(t.kind, problem.n, problem.m, problem.hold_aware, problem.max_out_of_band_db)
+    families = _load_map().get(key, [])
+    if not families and problem.m in RATE_PAD:  # padded from rate ratio 2 (see _follow)
+        families = _load_map().get(key[:2] + (2,) + key[3:], [])
     found = []
-    for fam in _load_map().get(key, []):
+    for fam in families:
         d_band, d_tau = _distance(problem, fam)
         if max(d_band, d_tau) > math.log(NEAR_BAND) or problem.band[1] * problem.T > NEAR_TOP * fam["band_norm"][1]:
             continue
         for p in sorted(fam["points"], key=lambda p: abs(p["x"] - t.order))[:count]:
             dist = abs(p["x"] - t.order) / _R_STEP + (d_band + d_tau) / math.log(_BAND_STEP)
-            found.append((dist, {**p, "band_norm": tuple(fam["band_norm"]), "tau_norm": fam["tau_norm"]}))
+            found.append((dist, {**p, "band_norm": tuple(fam["band_norm"]), "tau_norm": fam["tau_norm"],
+                                 "rate_ratio": fam["rate_ratio"]}))
     return sorted(found, key=lambda item: item[0])
 
 
@@ -236,9 +249,10 @@ def _follow(problem, point, nfev, window=(10, 1e-4), max_iter=200):
     d_band, d_tau = _distance(problem, point)
     steps = max(1, math.ceil(max(abs(t.order - x0) / _R_STEP, max(d_band, d_tau) / math.log(_BAND_STEP))))
     theta = np.asarray(point["theta"], dtype=float)
-    options = dict(order=problem.n, rate_ratio=problem.m, T=problem.T, hold_aware=problem.hold_aware,
+    m0 = point.get("rate_ratio", problem.m)
+    options = dict(order=problem.n, rate_ratio=m0, T=problem.T, hold_aware=problem.hold_aware,
                    K=problem.K, pole_margin=problem.pole_margin, max_out_of_band_db=problem.max_out_of_band_db)
-    for i in range(1, steps):
+    for i in range(1, steps + (m0 != problem.m)):  # from another rate ratio: the problem itself at m0 too
         w = i / steps
         x = x0 + w * (t.order - x0)
         band = (b_lo ** (1 - w) * lo ** w / problem.T, b_hi ** (1 - w) * hi ** w / problem.T)
@@ -248,6 +262,8 @@ def _follow(problem, point, nfev, window=(10, 1e-4), max_iter=200):
         step = FitProblem(_target(t.kind, x, tau_w, problem.T), band, **options)
         theta, _, n = lm_polish(step, theta, max_iter=15, ftol=1e-6)
         nfev += n
+    if m0 != problem.m:  # the denominator's extra (m - m0) n reflection coefficients start at 0
+        theta = np.concatenate([theta, np.zeros(problem.n * (problem.m - m0))])
     theta, J, n = lm_polish(problem, theta, window=window, max_iter=max_iter)
     return theta, J, nfev + n
 
@@ -270,19 +286,29 @@ def fit_fast(target, band, *, order=1, rate_ratio=2, T=1e-3, seed=0, hold_aware=
     problem = FitProblem(target, band, order=order, rate_ratio=rate_ratio, T=T, hold_aware=hold_aware, K=K,
                          pole_margin=pole_margin, max_out_of_band_db=max_out_of_band_db)
     near = warm_starts(problem)[:starts]
+    padded = bool(near) and near[0][1]["rate_ratio"] != problem.m
+    if padded:
+        near = warm_starts(problem, count=PAD_STARTS)[:PAD_STARTS]
     label = f"fit {target.label()} n={problem.n} on {problem.band[0]:g}-{problem.band[1]:g} Hz"
     best, nfev = None, 0
+
+    def finish(theta, nfev):  # LM to the end, then BFGS
+        theta, _, n = lm_polish(problem, theta)
+        theta, J, n2 = bfgs_polish(problem, theta)
+        return theta, J, nfev + n + n2
+
     with Progress(label, len(near) or None, unit="warm starts", enabled=progress) as shown:
-        for _, point in near:  # each followed and polished a little; only the best polished to the end
-            theta, J, nfev = _follow(problem, point, nfev, max_iter=_FIRST_POLISH)
+        for _, point in near:  # each followed and polished a little; the best polished to the end (padded:
+            theta, J, nfev = _follow(problem, point, nfev, max_iter=_FIRST_POLISH)  # each, which picks better)
+            if padded:
+                theta, J, nfev = finish(theta, nfev)
             if best is None or J < best[1]:
                 best = (theta, J)
             shown.advance(note=f"J = {best[1]:.6g}")
-    if best is not None:
-        theta, J, n = lm_polish(problem, best[0])
-        theta, J, n2 = bfgs_polish(problem, theta)
-        best, nfev = (theta, J), nfev + n + n2
-    if best is not None and best[1] <= POOR * max(point["J"] for _, point in near):
+    if best is not None and not padded:
+        theta, J, nfev = finish(best[0], nfev)
+        best = (theta, J)
+    if best is not None and (padded or best[1] <= POOR * max(point["J"] for _, point in near)):
         return fit_result(problem, best[0], method="warm-start", seed=seed, nfev=nfev, started=started,
                           J_search=best[1])
     return _gspo_route(problem, seed, started, progress, best)
