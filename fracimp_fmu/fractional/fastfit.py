@@ -10,17 +10,18 @@ problems a controller meets are close to one already solved, so :func:`fit_fast`
    steps, each polished by :func:`lm_polish` (Levenberg–Marquardt on :meth:`FitProblem.residuals`, numpy
    only, in the free space of the stability-by-construction parametrisation, so every iterate keeps its
    poles inside the margin circle);
-3. keeps the best. When no family is near (another rate ratio, a band more than :data:`NEAR_BAND` times
-   from every mapped one or a top edge more than :data:`NEAR_TOP` times above it, an order not in the
-   map) there is no warm start worth following and it runs GSPO with the budget of
-   :func:`~.fit.fit_multirate`, then the same polish (route ``"gspo"``); so it does when the best warm
-   start is poor (its J above :data:`POOR` times the mapped ones it came from).
+3. keeps the best. At a rate ratio in :data:`RATE_PAD` without a family of its own the warm starts come
+   from the rate ratio 2 family, padded (:func:`_follow`). When no family is near (another rate ratio, a
+   band more than :data:`NEAR_BAND` times from every mapped one or a top edge more than :data:`NEAR_TOP`
+   times above it, an order not in the map) there is no warm start worth following and it runs GSPO with
+   the budget of :func:`~.fit.fit_multirate`, then the same polish (route ``"gspo"``); so it does when
+   the best warm start is poor (its J above :data:`POOR` times the mapped ones it came from).
 
 ``FitResult.method`` says which route was taken (``"warm-start"`` or ``"gspo"``). Everything here needs
 numpy only: an FMU fits with it where scipy is not installed, and every host gets the same filter for the
 same problem. Either route ends with :func:`bfgs_polish` (numpy), which goes on where LM stalls.
-``python -m fracimp_fmu.fractional.fastfit``
-regenerates the map (slow: full GSPO fits, then continuation along the ``r`` grid).
+``python -m fracimp_fmu.fractional.fastfit`` regenerates the map (slow: full GSPO fits, then continuation
+along the ``r`` grid); ``--polish`` polishes the shipped one in place.
 """
 
 import json
