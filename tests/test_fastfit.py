@@ -2,6 +2,7 @@
 worsens, the shipped map is sound, and the fast fit's J matches the full GSPO's on problems off the map."""
 
 import json
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -32,6 +33,19 @@ def test_the_polish_never_worsens_and_keeps_the_poles_inside_the_margin():
         assert J <= J0 and J == pytest.approx(p(out[None])[0], rel=1e-12) and nfev > 1
         # |k| <= 1: the poles in the closed disc of radius 1 - pole_margin (a search often puts some on it)
         assert np.all(np.abs(out[p.n:]) <= 1.0) and p.filter(out).is_stable(margin=p.pole_margin / 2)
+
+
+def test_the_numpy_bfgs_goes_on_where_lm_stalls_as_far_as_scipys():
+    from fracimp_fmu.fractional.fit import polish
+
+    p = FitProblem(integrator(0.37), (2.0, 80.0), order=3, rate_ratio=2, T=1e-3, hold_aware=True,
+                   max_out_of_band_db=3.0)
+    theta, J_lm, _ = fastfit.lm_polish(p, fastfit._follow(p, fastfit.warm_starts(p)[0][1], 0)[0])
+    out, J, nfev = fastfit.bfgs_polish(p, theta)
+    J_scipy = polish(p, theta)[1]  # scipy's BFGS, the same objective and gradient
+    assert J < 0.97 * J_lm and J <= J_scipy * (1 + 1e-5), (J_lm, J, J_scipy)  # measured: 0.956 J_lm
+    assert J == pytest.approx(p(out[None])[0], rel=1e-8) and p.filter(out).is_stable(margin=p.pole_margin / 2)
+    assert fastfit.bfgs_polish(p, out)[1] <= J  # never worse
 
 
 def test_the_shipped_map_is_sound():
@@ -76,3 +90,34 @@ def test_without_a_near_warm_start_the_route_is_gspo():
     assert fastfit.warm_starts(FitProblem(lowpass(0.5, 0.5), (1.0, 100.0), order=3, hold_aware=True)) == []
     near = fastfit.warm_starts(FitProblem(lowpass(0.5, 0.02), (1.0, 100.0), order=3, hold_aware=True))
     assert near and near[0][1]["tau_norm"] == 10.0  # tau_q / T_in = 20: continued from the mapped 10
+
+
+# Full GSPO fits of problems beyond the m = 2 map's first families, made once (slow) by
+# `python bench/fit.py --references tests/data/fit_references.json`: the independent truth here.
+REFERENCES = json.loads((Path(__file__).parent / "data" / "fit_references.json").read_text())["problems"]
+SERVED = ["r0.8 1-100 n3 m3", "r0.37 2-80 n3 m3",  # the map's m = 3 family (r = 1.33: 1.32x, see bench/fit.py)
+          "r0.8 1-100 n3 m4", "r0.6 1-100 n3 m4", "r0.8 1-100 n2 m4", "q0.5 tau10ms 1-100 n3 m4"]  # padded m = 2
+
+
+def _reference(name):
+    e = REFERENCES[name]
+    target = integrator(e["x"]) if e["kind"] == "integrator" else lowpass(e["x"], e["tau"])
+    return target, tuple(e["band_hz"]), dict(order=e["n"], rate_ratio=e["m"], T=e["T"], hold_aware=True,
+                                             max_out_of_band_db=e["max_out_of_band_db"])
+
+
+@pytest.mark.parametrize("name", SERVED)
+def test_off_the_first_families_the_fast_fit_is_as_good_as_the_stored_full_gspo(name):
+    target, band, options = _reference(name)
+    res = fastfit.fit_fast(target, band, **options)
+    assert res.method == "warm-start" and res.filter.is_stable()
+    assert res.errors.J <= 1.05 * REFERENCES[name]["J"], (res.errors.J, REFERENCES[name]["J"])
+
+
+@pytest.mark.parametrize("name", ["r0.8 1-100 n2 m3", "r1.3 1-100 n2 m5", "r0.8 1-100 n4 m2", "r0.8 1-100 n3 m2 T5ms"])
+def test_where_no_family_serves_a_problem_no_warm_start_is_offered(name):
+    """A rate ratio neither mapped nor padded from m = 2 (padded, m = 3, n = 2 reached 13x GSPO's J), order 4
+    in the FMUs' objective, T_in far from 1 ms (the T_in = 5 ms problem's top edge, in f T, is 5x the map's:
+    continued, it reached 15.8x GSPO's J): route "gspo"."""
+    target, band, options = _reference(name)
+    assert fastfit.warm_starts(FitProblem(target, band, **options)) == []

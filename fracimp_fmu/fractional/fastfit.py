@@ -10,14 +10,18 @@ problems a controller meets are close to one already solved, so :func:`fit_fast`
    steps, each polished by :func:`lm_polish` (Levenberg–Marquardt on :meth:`FitProblem.residuals`, numpy
    only, in the free space of the stability-by-construction parametrisation, so every iterate keeps its
    poles inside the margin circle);
-3. keeps the best. When no family is near (another rate ratio, a band more than :data:`NEAR_BAND` times
-   from every mapped one, an order not in the map) there is no warm start worth following and it runs
-   GSPO with the budget of :func:`~.fit.fit_multirate`, then the same polish (route ``"gspo"``); so it
-   does when the best warm start is poor (its J above :data:`POOR` times the mapped ones it came from).
+3. keeps the best. At a rate ratio in :data:`RATE_PAD` without a family of its own the warm starts come
+   from the rate ratio 2 family, padded (:func:`_follow`). When no family is near (another rate ratio, a
+   band more than :data:`NEAR_BAND` times from every mapped one or a top edge more than :data:`NEAR_TOP`
+   times above it, an order not in the map) there is no warm start worth following and it runs GSPO with
+   the budget of :func:`~.fit.fit_multirate`, then the same polish (route ``"gspo"``); so it does when
+   the best warm start is poor (its J above :data:`POOR` times the mapped ones it came from).
 
 ``FitResult.method`` says which route was taken (``"warm-start"`` or ``"gspo"``). Everything here needs
-numpy only: an FMU fits with it where scipy is not installed. ``python -m fracimp_fmu.fractional.fastfit``
-regenerates the map (slow: full GSPO fits, then continuation along the ``r`` grid).
+numpy only: an FMU fits with it where scipy is not installed, and every host gets the same filter for the
+same problem. Either route ends with :func:`bfgs_polish` (numpy), which goes on where LM stalls.
+``python -m fracimp_fmu.fractional.fastfit`` regenerates the map (slow: full GSPO fits, then continuation
+along the ``r`` grid); ``--polish`` polishes the shipped one in place.
 """
 
 import json
@@ -34,18 +38,28 @@ from .gspo import gspo_minimize
 from .metrics import K_DEFAULT
 from .targets import integrator, lowpass
 
-__all__ = ["MAP_PATH", "fit_fast", "lm_polish", "warm_starts"]
+__all__ = ["MAP_PATH", "bfgs_polish", "fit_fast", "lm_polish", "warm_starts"]
 
 MAP_PATH = Path(__file__).with_name("data") / "warm_starts.json"
 # Continuation: steps of at most this much in r, and this factor on a band edge.
 _R_STEP, _BAND_STEP = 0.05, 1.5
-# A warm start is near when its band edges are within this factor of the problem's (else: route "gspo").
-NEAR_BAND = 10.0
+# A warm start is near when its band edges are within this factor of the problem's (else: route "gspo"),
+# and the problem's top edge is at most NEAR_TOP times the mapped one's (in f T): towards the fast Nyquist
+# the optimum changes its shape (measured, 1/s^r on 1-100 Hz, n = 3, T_in = 2 ms, i.e. the top edge 2x the
+# map's: the continued fits had 1.14x and 3.4x GSPO's J; T_in = 5 ms: 15.8x).
+NEAR_BAND, NEAR_TOP = 10.0, 1.5
 _FIRST_POLISH = 30  # LM iterations for every warm start followed, before the best one is polished on
 # A warm start is poor when the fit it leads to has a J above this many times that of the mapped solutions it
 # came from (measured: continued across a band change, s^-1.33 on 0.5-150 Hz, n = 3, reached 15.8 from
 # mapped J of 0.3, where GSPO finds 7.4): then the GSPO route runs.
 POOR = 2.0
+# At these rate ratios a problem without a mapped family at its own is started from the rate ratio 2 family,
+# its denominator padded with zero reflection coefficients (the m = 2 filter, then polished at m), from the
+# PAD_STARTS nearest points (and no POOR rule: J at m = 2 says nothing of J at m). Measured in the FMUs'
+# objective on 1-100 Hz, J to GSPO's: m = 4, s^-0.8 n = 3 1.01x (the two nearest points alone: 1.07x),
+# s^-0.6 n = 3 1.00x, s^-0.8 n = 2 1.00x, in 1-3 s (GSPO: 40-115 s), the DOB's Q part 0.66x; but m = 3,
+# n = 2: 13x, m = 5, n = 2: 1.25x (and padded from the m = 3 family, m = 4: 1.23x).
+RATE_PAD, PAD_STARTS = (4,), 4
 _map = None
 
 
@@ -105,6 +119,58 @@ def lm_polish(problem, theta, *, max_iter=200, ftol=1e-12, window=(10, 1e-4), h=
     return (problem.from_free(phi), J, nfev) if J < J0 else (theta, J0, nfev)
 
 
+def bfgs_polish(problem, theta, *, max_iter=500, gtol=1e-9, h=1e-7):
+    """BFGS on ``problem`` from ``theta`` in the free space, numpy only; returns ``(theta, J, nfev)``.
+
+    Where LM stalls, BFGS goes on (measured: s^-0.37 on 2-80 Hz, n = 3, the FMUs' objective: LM stopped at
+    J = 0.01685, this reaches 0.01544 in 2300 evaluations, as scipy's BFGS does in 2500). The gradient is a
+    central difference (one batch of ``2 D + 1`` points, as :func:`~.fit.polish`); the line search tries
+    the step times 2^10 down to 2^-49 in one batch and takes the best (near an exact line search: the
+    valleys here are steep and narrow); the inverse Hessian starts as the identity and is not rescaled
+    (measured: rescaled by the first step's curvature it shrank every later step to nothing). Stops when
+    the gradient is below ``gtol``, no step decreases ``J``, or after ``max_iter`` iterations. Never
+    returns a worse point than ``theta``.
+    """
+    theta = np.asarray(theta, dtype=float)
+    J0 = float(problem(theta[None, :])[0])
+    phi = problem.to_free(theta)
+    D = phi.size
+    eye, ts = h * np.eye(D), 2.0 ** np.arange(10, -50, -1)
+    with np.errstate(all="ignore"):
+        f = problem(problem.from_free(np.vstack([phi, phi + eye, phi - eye])))
+        nfev = f.size
+        if not np.all(np.isfinite(f)):
+            return theta, J0, nfev
+        J, g, H = float(f[0]), (f[1 : D + 1] - f[D + 1 :]) / (2 * h), np.eye(D)
+        for _ in range(max_iter):
+            if not np.max(np.abs(g)) > gtol:
+                break
+            d = -H @ g
+            if not g @ d < 0:
+                H, d = np.eye(D), -g
+            Jt = problem(problem.from_free(phi + ts[:, None] * d))
+            nfev += ts.size
+            Jt = np.where(np.isfinite(Jt), Jt, np.inf)
+            best = int(np.argmin(Jt))
+            if not Jt[best] < J:
+                break
+            step = ts[best] * d
+            f = problem(problem.from_free(np.vstack([phi + step, phi + step + eye, phi + step - eye])))
+            nfev += f.size
+            if not np.all(np.isfinite(f)):
+                break
+            g_new = (f[1 : D + 1] - f[D + 1 :]) / (2 * h)
+            y, sy = g_new - g, float(step @ (g_new - g))
+            phi, J, g = phi + step, float(f[0]), g_new
+            if sy > 1e-300:
+                rho = 1.0 / sy
+                V = np.eye(D) - rho * np.outer(step, y)
+                H = V @ H @ V.T + rho * np.outer(step, step)
+    out = problem.from_free(phi)
+    J = float(problem(out[None, :])[0])  # alone: a row's J in a batch differs in the last digits
+    return (out, J, nfev + 1) if J < J0 else (theta, J0, nfev + 1)
+
+
 # -- the map of solved problems --------------------------------------------------------------------------
 def _target(kind, x, tau_norm, T):
     return integrator(x) if kind == "integrator" else lowpass(x, tau_norm * T)
@@ -149,22 +215,28 @@ def warm_starts(problem, count=2):
     """The nearest mapped solutions for ``problem``: a list of ``(distance, point)``, nearest first.
 
     ``point`` is a map entry (``x`` = the target's order, ``theta``, ``J``) with its family's
-    ``band_norm`` and ``tau_norm``; the distance counts continuation steps: ``|dx| / 0.05`` plus the band
-    and ``tau`` distances (:func:`_distance`) over ``log 1.5``. Families whose band edges or ``tau`` are
-    more than :data:`NEAR_BAND` times off are not near. ``count`` points per family.
+    ``band_norm``, ``tau_norm`` and ``rate_ratio``; the distance counts continuation steps: ``|dx| / 0.05``
+    plus the band and ``tau`` distances (:func:`_distance`) over ``log 1.5``. Families whose band edges or
+    ``tau`` are more than :data:`NEAR_BAND` times off are not near. ``count`` points per family. Where the
+    map has no family at the problem's rate ratio and it is in :data:`RATE_PAD`, the points come from the
+    rate ratio 2 family (:func:`_follow` pads them).
     """
     t = problem.target
     if t.kind not in ("integrator", "lowpass"):
         return []
     key = _family_key(t.kind, problem.n, problem.m, problem.hold_aware, problem.max_out_of_band_db)
+    families = _load_map().get(key, [])
+    if not families and problem.m in RATE_PAD:  # padded from rate ratio 2 (see _follow)
+        families = _load_map().get(key[:2] + (2,) + key[3:], [])
     found = []
-    for fam in _load_map().get(key, []):
+    for fam in families:
         d_band, d_tau = _distance(problem, fam)
-        if max(d_band, d_tau) > math.log(NEAR_BAND):
+        if max(d_band, d_tau) > math.log(NEAR_BAND) or problem.band[1] * problem.T > NEAR_TOP * fam["band_norm"][1]:
             continue
         for p in sorted(fam["points"], key=lambda p: abs(p["x"] - t.order))[:count]:
             dist = abs(p["x"] - t.order) / _R_STEP + (d_band + d_tau) / math.log(_BAND_STEP)
-            found.append((dist, {**p, "band_norm": tuple(fam["band_norm"]), "tau_norm": fam["tau_norm"]}))
+            found.append((dist, {**p, "band_norm": tuple(fam["band_norm"]), "tau_norm": fam["tau_norm"],
+                                 "rate_ratio": fam["rate_ratio"]}))
     return sorted(found, key=lambda item: item[0])
 
 
@@ -178,9 +250,10 @@ def _follow(problem, point, nfev, window=(10, 1e-4), max_iter=200):
     d_band, d_tau = _distance(problem, point)
     steps = max(1, math.ceil(max(abs(t.order - x0) / _R_STEP, max(d_band, d_tau) / math.log(_BAND_STEP))))
     theta = np.asarray(point["theta"], dtype=float)
-    options = dict(order=problem.n, rate_ratio=problem.m, T=problem.T, hold_aware=problem.hold_aware,
+    m0 = point.get("rate_ratio", problem.m)
+    options = dict(order=problem.n, rate_ratio=m0, T=problem.T, hold_aware=problem.hold_aware,
                    K=problem.K, pole_margin=problem.pole_margin, max_out_of_band_db=problem.max_out_of_band_db)
-    for i in range(1, steps):
+    for i in range(1, steps + (m0 != problem.m)):  # from another rate ratio: the problem itself at m0 too
         w = i / steps
         x = x0 + w * (t.order - x0)
         band = (b_lo ** (1 - w) * lo ** w / problem.T, b_hi ** (1 - w) * hi ** w / problem.T)
@@ -190,6 +263,8 @@ def _follow(problem, point, nfev, window=(10, 1e-4), max_iter=200):
         step = FitProblem(_target(t.kind, x, tau_w, problem.T), band, **options)
         theta, _, n = lm_polish(step, theta, max_iter=15, ftol=1e-6)
         nfev += n
+    if m0 != problem.m:  # the denominator's extra (m - m0) n reflection coefficients start at 0
+        theta = np.concatenate([theta, np.zeros(problem.n * (problem.m - m0))])
     theta, J, n = lm_polish(problem, theta, window=window, max_iter=max_iter)
     return theta, J, nfev + n
 
@@ -199,7 +274,8 @@ def fit_fast(target, band, *, order=1, rate_ratio=2, T=1e-3, seed=0, hold_aware=
     """Fit like :func:`~.fit.fit_multirate`, from the map's warm starts where they are near (see module doc).
 
     Parameters are those of :func:`~.fit.fit_multirate`; ``starts`` is the number of nearest mapped
-    solutions followed. ``progress`` shows the route and, on the GSPO route, its iterations.
+    solutions followed.
+    ``progress`` shows the route and, on the GSPO route, its iterations.
 
     Returns
     -------
@@ -211,26 +287,37 @@ def fit_fast(target, band, *, order=1, rate_ratio=2, T=1e-3, seed=0, hold_aware=
     problem = FitProblem(target, band, order=order, rate_ratio=rate_ratio, T=T, hold_aware=hold_aware, K=K,
                          pole_margin=pole_margin, max_out_of_band_db=max_out_of_band_db)
     near = warm_starts(problem)[:starts]
+    padded = bool(near) and near[0][1]["rate_ratio"] != problem.m
+    if padded:
+        near = warm_starts(problem, count=PAD_STARTS)[:PAD_STARTS]
     label = f"fit {target.label()} n={problem.n} on {problem.band[0]:g}-{problem.band[1]:g} Hz"
     best, nfev = None, 0
+
+    def finish(theta, nfev):  # LM to the end, then BFGS
+        theta, _, n = lm_polish(problem, theta)
+        theta, J, n2 = bfgs_polish(problem, theta)
+        return theta, J, nfev + n + n2
+
     with Progress(label, len(near) or None, unit="warm starts", enabled=progress) as shown:
-        for _, point in near:  # each followed and polished a little; only the best polished to the end
-            theta, J, nfev = _follow(problem, point, nfev, max_iter=_FIRST_POLISH)
+        for _, point in near:  # each followed and polished a little; the best polished to the end (padded:
+            theta, J, nfev = _follow(problem, point, nfev, max_iter=_FIRST_POLISH)  # each, which picks better)
+            if padded:
+                theta, J, nfev = finish(theta, nfev)
             if best is None or J < best[1]:
                 best = (theta, J)
             shown.advance(note=f"J = {best[1]:.6g}")
-    if best is not None:
-        theta, J, n = lm_polish(problem, best[0])
-        best, nfev = (theta, J), nfev + n
-    if best is not None and best[1] <= POOR * max(point["J"] for _, point in near):
+    if best is not None and not padded:
+        theta, J, nfev = finish(best[0], nfev)
+        best = (theta, J)
+    if best is not None and (padded or best[1] <= POOR * max(point["J"] for _, point in near)):
         return fit_result(problem, best[0], method="warm-start", seed=seed, nfev=nfev, started=started,
                           J_search=best[1])
     return _gspo_route(problem, seed, started, progress, best)
 
 
 def _gspo_route(problem, seed, started, progress, warm=None):
-    """GSPO with the budget of fit_multirate, each run's best polished; ``warm`` (a followed warm start,
-    ``(theta, J)``) is kept if it is better."""
+    """GSPO with the budget of fit_multirate, each run's best polished (LM, then BFGS on the best); ``warm``
+    (a followed warm start, ``(theta, J)``) is kept if it is better."""
     dim = problem.search_bounds.shape[0]
     options = {**GSPO_DEFAULTS, "swarm": 20 * dim, "max_iter": 150 * dim}
     label = f"fit {problem.target.label()} n={problem.n} (GSPO, no near warm start)"
@@ -243,6 +330,8 @@ def _gspo_route(problem, seed, started, progress, warm=None):
         nfev += n
         if best is None or J < best[1]:
             best = (theta, J)
+    theta, J, n = bfgs_polish(problem, best[0])
+    best, nfev = (theta, J), nfev + n
     return fit_result(problem, best[0], method="gspo", seed=seed, nfev=nfev, started=started,
                       J_search=float(np.min(res.run_fun)))
 
@@ -252,11 +341,14 @@ def _gspo_route(problem, seed, started, progress, warm=None):
 # The FMUs' default band, objective and limit (fractional.cache; the DOB's Q filter: no limit, tau_q / T =
 # 10), and the paper's three bands in the paper's objective (fast-rate, no limit).
 FAMILIES = (
-    ("integrator", None, (1e-3, 0.1), 2, (1, 2, 3), True, 3.0),  # n = 4: measured up to 1.7x GSPO's J
+    # n = 4 is left out: made again with bridging and BFGS, still 1.26x GSPO's J at r = 0.8, and J jumps
+    # 10-100x between neighbours over r = 1.55-1.9
+    ("integrator", None, (1e-3, 0.1), 2, (1, 2, 3), True, 3.0),
     ("integrator", None, (0.05, 0.5), 2, (1, 2, 3, 4), False, None),
     ("integrator", None, (1e-3, 0.05), 2, (1, 2, 3, 4), False, None),
     ("integrator", None, (1e-3, 0.5), 2, (1, 2, 3, 4), False, None),
     ("lowpass", 10.0, (1e-3, 0.1), 2, (3,), True, None),
+    ("integrator", None, (1e-3, 0.1), 3, (3,), True, 3.0),  # rate_ratio 3, the FMUs' default order
 )
 
 
@@ -315,17 +407,14 @@ def regenerate_family(kind, tau_norm, band_norm, m, n, hold_aware, oob, *, progr
 def bridge_family(fam, reach=5, progress=True):
     """Improve a family of the map: every point is also continued from the points up to ``reach`` grid
     steps away (adjacent sweeps miss a better basin that a neighbour two or more steps off sits in; measured
-    on n = 4, r = 1.3: J 0.87 from the sweeps, the neighbours at 1.2 and 1.25 had 0.10 and 0.07). Returns
-    the family with each point the best reached (a new dict)."""
+    on n = 4, r = 1.3: J 0.87 from the sweeps, the neighbours at 1.2 and 1.25 had 0.10 and 0.07), then
+    polished (:func:`polish_family`). Returns the family with each point the best reached (a new dict)."""
     T = 1e-3
-    band = (fam["band_norm"][0] / T, fam["band_norm"][1] / T)
     pts = [dict(p) for p in fam["points"]]
     label = f"bridge {fam['kind']} n={fam['order']} band {fam['band_norm'][0]:g}-{fam['band_norm'][1]:g}"
     with Progress(label, len(pts), unit="points", enabled=progress) as shown:
         for i, p in enumerate(pts):
-            problem = FitProblem(_target(fam["kind"], p["x"], fam["tau_norm"], T), band, order=fam["order"],
-                                 rate_ratio=fam["rate_ratio"], T=T, hold_aware=fam["hold_aware"],
-                                 max_out_of_band_db=fam["max_out_of_band_db"])
+            problem = _family_problem(fam, p["x"], T)
             for j in range(max(0, i - reach), min(len(pts), i + reach + 1)):
                 if abs(j - i) < 2:
                     continue
@@ -333,6 +422,26 @@ def bridge_family(fam, reach=5, progress=True):
                 theta, J, _ = _follow(problem, point, 0, window=None)
                 if J < p["J"]:
                     p.update(theta=theta.tolist(), J=J)
+            shown.advance(note=f"r = {p['x']:g}: J = {p['J']:.4g}")
+    return polish_family({**fam, "points": pts}, progress=progress)
+
+
+def _family_problem(fam, x, T=1e-3):
+    return FitProblem(_target(fam["kind"], x, fam["tau_norm"], T), (fam["band_norm"][0] / T, fam["band_norm"][1] / T),
+                      order=fam["order"], rate_ratio=fam["rate_ratio"], T=T, hold_aware=fam["hold_aware"],
+                      max_out_of_band_db=fam["max_out_of_band_db"])
+
+
+def polish_family(fam, progress=True):
+    """Every point of a family of the map polished by :func:`bfgs_polish` (measured on the m = 3 family:
+    r = 0.15 from J = 0.345 to 0.193). Returns a new dict."""
+    pts = [dict(p) for p in fam["points"]]
+    lo, hi = fam["band_norm"]
+    label = f"polish {fam['kind']} n={fam['order']} m={fam['rate_ratio']} band {lo:g}-{hi:g}"
+    with Progress(label, len(pts), unit="points", enabled=progress) as shown:
+        for p in pts:
+            theta, J, _ = bfgs_polish(_family_problem(fam, p["x"]), p["theta"])
+            p.update(theta=np.asarray(theta).tolist(), J=float(J))
             shown.advance(note=f"r = {p['x']:g}: J = {p['J']:.4g}")
     return {**fam, "points": pts}
 
@@ -358,7 +467,9 @@ def write_map(families, path=MAP_PATH):
 
 
 if __name__ == "__main__":
-    if len(sys.argv) == 2:  # bridge one family given as a JSON file, to stdout (families made before bridging)
+    if sys.argv[1:] == ["--polish"]:  # polish every family of the shipped map in place
+        write_map([polish_family(fam) for fams in _load_map().values() for fam in fams])
+    elif len(sys.argv) == 2:  # bridge one family given as a JSON file, to stdout (families made before bridging)
         print(json.dumps(bridge_family(json.loads(Path(sys.argv[1]).read_text()))))
     elif len(sys.argv) == 3:  # one family of FAMILIES and one order, as JSON, to stdout: for parallel runs
         fam = FAMILIES[int(sys.argv[1])]
