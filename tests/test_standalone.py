@@ -341,19 +341,20 @@ def test_the_tick_grid_is_settable_where_no_filter_depends_on_it(standalone, tmp
     params = {"rate_ratio": 64, "T_in": 2e-3}
     got, want = _run_random(dob, control.DobPowerAssist(**params), n=200, params=params)
     assert np.all(np.abs(got - want).max(axis=0) <= 1e-12 * np.abs(want).max(axis=0)), params
-    for params in ({"K_m": 5.0},):
-        name, value = next(iter(params.items()))
-        assert f"fracimp build --standalone --set DobPowerAssist.{name}={value:g}" in _refused(dob, params)
-
-    damper = build_model("DobPowerAssist", tmp_path / "damper", {"r_m": 0.0})  # K_m adds to B_m: settable
-    params = {"K_m": 3.0, "T_in": 2e-3}
-    got, want = _run_random(damper, control.DobPowerAssist(r_m=0.0, **params), n=400, params=params)
-    assert np.all(np.abs(got - want).max(axis=0) <= 1e-12 * np.abs(want).max(axis=0))
+    # P_M with one state or two, chosen at initialisation: K_m and r_m settable where nothing is fitted
+    assert _declared(dob)["K_m"] == _declared(dob)["r_m"] == ("parameter", "fixed")
+    for params in ({"K_m": 3.0, "r_m": 0.0, "T_in": 2e-3}, {"K_m": 50.0, "r_m": 1.0}, {"K_m": 20.0, "r_m": 1.0, "q": 3.0}):
+        got, want = _run_random(dob, control.DobPowerAssist(**params), n=400, params=params)
+        assert np.all(np.abs(got - want).max(axis=0) <= 1e-12 * np.abs(want).max(axis=0)), params
+    assert "--set DobPowerAssist.K_m=VALUE --set DobPowerAssist.r_m=VALUE" in _refused(dob, {"K_m": 5.0}, at_init=True)
     spring = build_model("DobPowerAssist", tmp_path / "dob_spring", {"r_m": 1.0, "K_m": 50.0})
-    params = {"K_m": 20.0}
-    got, want = _run_random(spring, control.DobPowerAssist(r_m=1.0, **params), n=400, params=params)
-    assert np.all(np.abs(got - want).max(axis=0) <= 1e-12 * np.abs(want).max(axis=0))
-    assert "--set DobPowerAssist.K_m=0" in _refused(spring, {"K_m": 0.0}, at_init=True)  # no spring: one state less
+    for params in ({"K_m": 20.0}, {"K_m": 0.0}, {"r_m": 0.0}, {"K_m": 0.0, "r_m": 1.5}):  # the spring dropped
+        got, want = _run_random(spring, control.DobPowerAssist(**{"r_m": 1.0, "K_m": 50.0, **params}), n=400,
+                                params=params)
+        assert np.all(np.abs(got - want).max(axis=0) <= 1e-12 * np.abs(want).max(axis=0)), params
+    fitted_pm = build_model("DobPowerAssist", tmp_path / "dob_fitted_pm", {"K_m": 50.0})  # r_m = 0.5: a fit
+    assert _declared(fitted_pm)["K_m"] == _declared(fitted_pm)["r_m"] == ("local", "constant")
+    assert "--set DobPowerAssist.K_m=0" in _refused(fitted_pm, {"K_m": 0.0})
 
     fitted = build_model("DobPowerAssist", tmp_path / "fitted", {"q": 1.5})
     assert _declared(fitted)["T_in"] == ("local", "constant")

@@ -20,7 +20,8 @@ Event Mode (:func:`.description.model_description3`, the header of ``c/fmi3.c``)
 
 What can change when. The fractional filters are made at build time, from the parameters given by
 ``--set`` (else the defaults): the parameters they depend on are ``constant`` variables of the
-standalone FMU (a state a parameter sizes has room for its largest value: the DOB's force history), and
+standalone FMU (a state a parameter sizes has room for its largest value: the DOB's force history, Q chain
+and P_M), and
 a host that tries to set one to another value gets ``fmi2Error`` with the command that rebuilds the FMU.
 The other parameters are ``fixed`` (settable until ``fmi2ExitInitializationMode``), checked against the
 cores' ranges in C; what is closed-form is computed in C from them at initialisation (``Model.derived``:
@@ -80,16 +81,17 @@ class Model:
     program's names) shifted, or None (not a history); where ``parameter`` is a constant of the build,
     the length is the build's.
     A derived call that reads no settable parameter is left out (its coefficients are the build's).
-    ``variants(core)``: ``(parameter, values, C index)`` where a settable parameter shapes the tick
-    itself: the C has the tick of the core built with each of ``values`` and runs the one at ``C index``
-    (an expression of ``{p}``, the parameter); the derived calls must then put what a value sizes last.
+    ``variants(core, tunable)``: ``(overrides, C index)`` where settable parameters shape the tick
+    itself: the C has the tick of the core built with each of the ``overrides`` (dicts of parameter
+    values) and runs the one at ``C index`` (an expression of ``{p:NAME}``); the derived calls must then
+    put what a value sizes last; None: one tick.
     """
 
     tunable: object
     derived: object = field(default=lambda core: ())
     checks: object = field(default=lambda core: ())
     sized: object = field(default=lambda core: {})
-    variants: object = field(default=lambda core: None)
+    variants: object = field(default=lambda core, tunable: None)
 
 
 # The tick grid's parameters: settable where no filter depends on them, except in an FMI 3.0 build with
@@ -105,15 +107,15 @@ def _dob_tunable(core):
     # tau_q shapes the fitted fractional part of Q: settable only when q is an integer, and so is q (a
     # tick for each number of lags, Model.variants; a fractional q is refused, checked); the tick grid
     # only when no part is fitted (the exact discretisations of Q and P_M, the velocity weights are
-    # computed in C, the force history has room for the largest rate_ratio); K_m where P_M keeps its
-    # states: a damper (r_m = 0) or a spring that stays one (r_m = 1, K_m > 0, checked); else r_m where
-    # K_m is a constant 0 (checked, unused).
+    # computed in C, the force history has room for the largest rate_ratio); K_m and r_m where P_M has no
+    # fitted part (K_m = 0 or r_m integer; a fractional r_m with K_m > 0 is refused, checked): the C has
+    # the tick of P_M with one state (damper) and with two (spring, K_m > 0 and r_m = 1), Model.variants.
     from ...control.dob import needs_fit
 
-    k_m = core.r_m == 0.0 or (core.r_m == 1.0 and core.K_m > 0)
+    fitted_pm = core.K_m > 0.0 and core.r_m not in (0.0, 1.0)
     return (("A", "M_n", "B_n", "M_m", "B_m") + (("tau_q", "q") if core.q == int(core.q) else ())
             + (() if needs_fit(core.parameters()) else GRID + FIT_BAND)
-            + (("K_m",) if k_m else ("r_m",) if core.K_m == 0.0 else ()))
+            + (() if fitted_pm else ("K_m", "r_m")))
 
 
 def _dob_checks(core):
@@ -122,10 +124,11 @@ def _dob_checks(core):
         checks += (("{p:q} != floor({p:q})",
                     "a fractional q needs a fit of its fractional part: this standalone FMU was built for an "
                     "integer q; rebuild it: fracimp build --standalone --set DobPowerAssist.q=VALUE"),)
-    if core.r_m == 1.0 and core.K_m > 0.0:
-        checks += (("!({p:K_m} > 0.0)",
-                    "K_m = 0 removes the spring (r_m = 1) this standalone FMU was built with: K_m must be in (0, "
-                    "1e+08]; rebuild it: fracimp build --standalone --set DobPowerAssist.K_m=0"),)
+    if not (core.K_m > 0.0 and core.r_m not in (0.0, 1.0)):
+        checks += (("{p:K_m} > 0.0 && !({p:r_m} == 0.0 || {p:r_m} == 1.0)",
+                    "a fractional r_m with K_m > 0 needs a fit of s^-r_m: this standalone FMU was built without "
+                    "one (r_m = 0 or 1, or K_m = 0); rebuild it: fracimp build --standalone --set "
+                    "DobPowerAssist.K_m=VALUE --set DobPowerAssist.r_m=VALUE"),)
     return checks
 
 
@@ -136,16 +139,25 @@ def _dob_derived(core):
              *[f"pm_phi{i}" for i in range(m)], "pm_g"]
     return (("fracimp_velocity_weights({v:rate_ratio}, {out})", (("c_v", RATE_RATIO_MAX),)),
             ("fracimp_dob_coefficients({v:M_n}, {v:B_n}, {v:tau_q}, (int){v:q}, {v:M_m}, {v:B_m}, {v:K_m}, "
-             "{c:r_m}, {v:T_in} / {v:rate_ratio}, {out})", names))
+             "{v:r_m}, {v:T_in} / {v:rate_ratio}, {out})", names))
 
 
 def _dob_sized(core):
-    # the force history: rate_ratio + 1 ticks; the Q chain: floor(q) lags
-    return {"F_hist": ("rate_ratio", RATE_RATIO_MAX + 1, "rate_ratio + 1"), "qi": ("q", Q_LAGS_MAX, None)}
+    # the force history: rate_ratio + 1 ticks; the Q chain: floor(q) lags; P_M: 1 or 2 states
+    return {"F_hist": ("rate_ratio", RATE_RATIO_MAX + 1, "rate_ratio + 1"), "qi": ("q", Q_LAGS_MAX, None),
+            "pm": ("K_m", 2, None)}
 
 
-def _dob_variants(core):
-    return "q", tuple(float(n) for n in range(1, Q_LAGS_MAX + 1)), "(int){p} - 1"
+def _dob_variants(core, tunable):
+    # a tick for each number of lags of Q (q settable) and for P_M without and with its spring (K_m and
+    # r_m settable): index = lags - 1, times 2, plus 1 for the spring
+    lags = [{"q": float(n)} for n in range(1, Q_LAGS_MAX + 1)] if "q" in tunable else [{}]
+    springs = [{"K_m": 0.0, "r_m": 0.0}, {"K_m": 1.0, "r_m": 1.0}] if "K_m" in tunable else [{}]
+    if len(lags) * len(springs) == 1:
+        return None
+    index = [f"((int){{p:q}} - 1) * {len(springs)}" if len(lags) > 1 else "0",
+             "({p:K_m} > 0.0 && {p:r_m} == 1.0)" if len(springs) > 1 else "0"]
+    return [{**a, **b} for a in lags for b in springs], " + ".join(index)
 
 
 # Upper bounds that depend on other parameters: (the parameter, the bound at the build's value); where
@@ -449,28 +461,27 @@ def generate_sources(name, params=None, fmi_version=2, clocks=False):
                  "void fracimp_reset_state(ModelData *d) {", "    reset_program(d, d->outputs);", "}"]
     lengths = {alias: sized[key][2] for alias, (key, _, _) in program.states.items()
                if key in sized and sized[key][2] is not None}
-    varied = spec.variants(core)
-    if varied is None or varied[0] not in param_index:
+    varied = spec.variants(core, tuple(param_index))
+    if varied is None:
         runtime = _bindings(program, param_index, derived_index, file_consts)
         if not multirate:
             runtime.update({a: f"u[{i}]" for i, a in enumerate(program.args[1:])})
         step = c_function(program, signature, states, runtime, "y", lengths)
-    else:  # one tick per value of a parameter that shapes it (each from the core built with that value)
-        pname, choices, _ = varied
+    else:  # one tick per value of the parameters that shape it (each from the core built with those values)
+        overrides, which = varied
         step, cases = "", []
-        for value in choices:
-            _, core_v = _core(name, {**params, pname: value})
+        for tag, override in enumerate(overrides):
+            _, core_v = _core(name, {**params, **override})
             program_v = core_v.tick_program()
             index_v, size_v, _ = _derived_layout(spec, core_v, program_v, param_index, settable)
             n_derived = max(n_derived, size_v)
-            tag = str(choices.index(value))
             step += c_function(program_v, f"static {signature.replace('fracimp_tick', f'tick_{tag}')}", states,
                                _bindings(program_v, param_index, index_v, file_consts, f"_{tag}"), "y", lengths)
             step += "\n"
-            cases += [f"    {'default' if value == choices[-1] else f'case {tag}'}:",
+            cases += [f"    {'default' if tag == len(overrides) - 1 else f'case {tag}'}:",
                       f"        tick_{tag}(d, sample, u, y);", "        break;"]
-        index = varied[2].replace("{p}", f"d->params[{param_index[pname]}]")
-        step += "\n".join([f"{signature} {{", f"    switch ({index}) {{", *cases, "    }", "}", ""])
+        which = re.sub(r"\{p:(\w+)\}", lambda m: f"d->params[{param_index[m.group(1)]}]", which)
+        step += "\n".join([f"{signature} {{", f"    switch ({which}) {{", *cases, "    }", "}", ""])
     text_function, text_size = _text_function(core, param_index, derived_index, file_consts)
     lines = [
         f"/* {name}: generated by fracimp-fmu from the core's tick description; do not edit. */",
