@@ -264,7 +264,94 @@ def test_a_grunwald_letnikov_build_computes_its_filter_for_any_fractional_r_in_c
     assert refused.value.status == 3  # fmi2Error
     f.freeInstance()
     assert "rate_ratio/(2 T_in)" in _refused(path, {"f_high": 1500.0}, at_init=True)  # f_high: checked, unused
-    assert "--set FractionalImpedance.f_low=" in _refused(path, {"f_low": 2.0})  # sizes the memory
+
+
+def test_a_grunwald_letnikov_memory_is_sized_at_initialisation(tmp_path):
+    """f_low, T_in and rate_ratio of a Grünwald-Letnikov build size its memory (L = 1/(f_low T_in)
+    samples, at most 20000, in rate_ratio fast delays), allocated at initialisation through the host's
+    allocateMemory: the core's numbers and text bit for bit, a state carries its history whatever the
+    memory of the instance it is set in, and memory the host refuses is an fmi2Error that names it."""
+    import ctypes
+
+    from fmpy.fmi1 import FMICallException
+    from fmpy.fmi2 import (fmi2CallbackAllocateMemoryTYPE, fmi2CallbackFreeMemoryTYPE, fmi2CallbackFunctions,
+                           fmi2CallbackLoggerTYPE)
+
+    from fracimp_fmu.fmi.slave import filters_json
+
+    path = build_model("FractionalImpedance", tmp_path, {"method": "gl"})
+    assert {_declared(path)[n] for n in ("f_low", "T_in", "rate_ratio")} == {("parameter", "fixed")}
+    small = {"f_low": 20.0, "T_in": 2e-3, "rate_ratio": 4, "r": 0.7, "f_d": 150.0}  # L = 25: 100 fast delays
+    for params in (small, {"f_low": 200.0, "f_high": 400.0, "rate_ratio": 1},  # L = 5: the core writes its sums out
+                   {"f_low": 0.3, "T_in": 1e-4, "rate_ratio": 3, "f_high": 1000.0}):  # L = 20000, the most
+        got, want = _run_random(path, control.FractionalImpedance(method="gl", **params), n=300, params=params)
+        assert np.array_equal(got, want), params
+
+    md, f = _slave(path)
+    vr = {v.name: v.valueReference for v in md.modelVariables}
+    outs = [vr["F_m"], vr["v_est"]]
+
+    def start(params):
+        f.setupExperiment(startTime=0.0)
+        f.enterInitializationMode()
+        for k, v in params.items():
+            (f.setInteger if isinstance(v, int) else f.setReal)([vr[k]], [v])
+        f.exitInitializationMode()
+
+    def run(t, n):
+        rows = []
+        for i in range(n):
+            f.setReal([vr["x"]], [1e-3 * np.sin(0.1 * i + t)])
+            f.doStep(t, 5e-4)
+            t += 5e-4
+            rows.append(f.getReal(outs))
+        return t, rows
+
+    f.instantiate()
+    start(small)
+    t, _ = run(0.0, 400)
+    state = f.getFMUstate()
+    data = f.serializeFMUstate(state)
+    _, after = run(t, 200)
+    assert f.getString([vr["filter_coefficients"]])[0].decode() == filters_json(
+        control.FractionalImpedance(method="gl", **small))
+    f.reset()
+    start({})  # the build's memory: L = 1000 in 2 fast delays
+    run(0.0, 10)
+    default_state = f.getFMUstate()
+    assert len(f.serializeFMUstate(default_state)) - len(data) == 8 * (2 * 1001 + 2 * 2 * 1000 - 2 * 26 - 2 * 4 * 25)
+    for restored in (state, f.deSerializeFMUstate(data)):
+        f.setFMUstate(restored)
+        assert run(t, 200)[1] == after
+    f.freeInstance()
+
+    messages = []
+    libc = ctypes.CDLL(None)
+    libc.calloc.restype, libc.calloc.argtypes = ctypes.c_void_p, [ctypes.c_size_t, ctypes.c_size_t]
+    libc.free.argtypes = [ctypes.c_void_p]
+    callbacks = fmi2CallbackFunctions()
+    callbacks.logger = fmi2CallbackLoggerTYPE(lambda env, name, status, category, text: messages.append(text.decode()))
+    callbacks.allocateMemory = fmi2CallbackAllocateMemoryTYPE(lambda n, size: libc.calloc(n, size) if n * size < 10**6
+                                                              else None)  # a host short of memory
+    callbacks.freeMemory = fmi2CallbackFreeMemoryTYPE(libc.free)
+    md, f = _slave(path)
+    f.instantiate(callbacks=callbacks, loggingOn=True)
+    f.setupExperiment(startTime=0.0)
+    f.enterInitializationMode()
+    f.setReal([vr["f_low"]], [0.01])  # L = 20000 in 64 fast delays: 2 L + 3 + 2 * 64 L doubles (20.8 MB)
+    f.setInteger([vr["rate_ratio"]], [64])
+    with pytest.raises(FMICallException) as refused:
+        f.exitInitializationMode()
+    assert refused.value.status == 3
+    assert "fmi2ExitInitializationMode: cannot allocate" in messages[-1], messages
+    assert "the Grunwald-Letnikov memory that f_low, T_in and rate_ratio size" in messages[-1]
+    assert "(2600003 doubles)" in messages[-1]
+    with pytest.raises(FMICallException):
+        f.doStep(0.0, 5e-4)
+    f.reset()  # usable again
+    start(small)
+    f.doStep(0.0, 5e-4)
+    f.freeInstance()
 
 
 def _declared(path):

@@ -81,6 +81,9 @@ def test_systems_run_the_same_on_standalone_and_pythonfmu_fmus(system_runs, syst
 # step of the instance, build parameters, parameters set at run time)
 RUNTIME_GRID = (("impedance_loop", "impedance_loop", "controller", 5e-4, {"r": 1.0},
                  {"T_in": 2e-3, "rate_ratio": 4, "f_d": 150.0}),
+                # a Grünwald-Letnikov memory sized at initialisation: L = 25 samples in 100 fast delays
+                ("impedance_gl", "impedance_loop", "controller", 5e-4, {"method": "gl"},
+                 {"f_low": 20.0, "T_in": 2e-3, "rate_ratio": 4, "f_d": 150.0, "r": 0.7}),
                 ("power_assist", "power_assist", "assist", 1e-3, {}, {"T_in": 2e-3, "tau_q": 0.02}),
                 ("power_assist_rate_ratio", "power_assist", "assist", 2.5e-4, {}, {"rate_ratio": 8}),
                 # P_M's number of states chosen at initialisation: a spring added, and one dropped
@@ -124,14 +127,14 @@ def test_a_tick_grid_set_at_run_time_runs_as_the_pythonfmu_fmus(runtime_grid_run
     """T_in (and the impedance's rate_ratio) set at run time: the spring impedance bit for bit (derivative
     filter computed in C operation by operation), the DOB to 1e-12 relative (its matrix exponentials in C
     add in another order than numpy's matrix products); the DOB's P_M with a spring added or dropped at
-    run time too."""
+    run time, and a Grünwald-Letnikov memory sized at run time, bit for bit too."""
     table = runtime_grid_runs[system]
     assert table
     for name, row in table.items():
         print(f"{system} {name}: max_rel {row['max_rel']:.3g}, bitwise {row['bitwise']}")
         assert row["rows"] > 100 and row["same_times"], (name, row)
         assert row["max_rel"] <= 1e-12, (name, row)
-        if system in ("impedance_loop", "power_assist_spring", "power_assist_no_spring"):
+        if system in ("impedance_loop", "impedance_gl", "power_assist_spring", "power_assist_no_spring"):
             assert row["bitwise"], (name, row)
 
 

@@ -27,7 +27,9 @@ The other parameters are ``fixed`` (settable until ``fmi2ExitInitializationMode`
 cores' ranges in C; what is closed-form is computed in C from them at initialisation (``Model.derived``:
 the derivative filter, the DOB's exact discretisations of Q and P_M and velocity weights,
 Grünwald-Letnikov weights), so that the tick grid (``T_in``, ``rate_ratio``) is settable where no
-fractional filter depends on it
+fractional filter depends on it, and where a parameter sizes a state beyond a fixed capacity (the
+Grünwald-Letnikov memory: ``f_low``, ``T_in``, ``rate_ratio``) the plumbing allocates it at initialisation
+(``Model.dynamic``, ``ModelData.dyn``)
 (:func:`tunable_parameters`; not with clocks, whose intervals are declared constant).
 """
 
@@ -44,6 +46,8 @@ from pathlib import Path
 
 from ...control.core import MultirateCore
 from ...control.dob import Q_MAX
+from ...control.impedance import GL_MAX_MEMORY
+from ...control.program import UNROLL_MAX
 from ..build import FMU_NAMES, SCRIPTS_DIR, load_slave_class
 from ..slave import _CONTINUITY_TOL, filters_json
 from ..variables import core_variables, is_multirate
@@ -84,7 +88,8 @@ class Model:
     ``variants(core, tunable)``: ``(overrides, C index)`` where settable parameters shape the tick
     itself: the C has the tick of the core built with each of the ``overrides`` (dicts of parameter
     values) and runs the one at ``C index`` (an expression of ``{p:NAME}``); the derived calls must then
-    put what a value sizes last; None: one tick.
+    put what a value sizes last; None: one tick. ``dynamic(core)``: a :class:`Dynamic` where settable
+    parameters size states beyond any fixed capacity (allocated at initialisation), else None.
     """
 
     tunable: object
@@ -92,6 +97,21 @@ class Model:
     checks: object = field(default=lambda core: ())
     sized: object = field(default=lambda core: {})
     variants: object = field(default=lambda core, tunable: None)
+    dynamic: object = field(default=lambda core: None)
+
+
+@dataclass(frozen=True)
+class Dynamic:
+    """States and coefficients in the memory the parameters size (``ModelData.dyn``, allocated at
+    initialisation). ``locals``: ``(name, C expression)`` of int64 sizes, from parameters
+    (placeholders as in :class:`Model`); ``layout``: ``(name, size)`` in order, the program's state
+    aliases and coefficient names, ``size`` a C expression of the locals; ``prepare``: the C call that
+    computes the coefficients (``{at:NAME}``: where ``NAME`` lies); ``what``: the memory, for messages."""
+
+    locals: tuple
+    layout: tuple
+    prepare: str
+    what: str
 
 
 # The tick grid's parameters: settable where no filter depends on them, except in an FMI 3.0 build with
@@ -169,10 +189,31 @@ def _gl_runtime(core):
     return core.method == "gl" and core.fractional
 
 
+def _gl_dynamic(core):
+    """A Grünwald-Letnikov build whose sums are loops (``longdot``, not written out): its memory,
+    ``1/(f_low T_in)`` samples in ``rate_ratio`` fast delays, is sized at initialisation, so ``f_low``,
+    ``T_in`` and ``rate_ratio`` are settable too."""
+    return _gl_runtime(core) and core._Ir.num.size + core._Ir.den_tail.size > UNROLL_MAX
+
+
+def _impedance_dynamic(core):
+    if not _gl_dynamic(core):
+        return None
+    # the weights and scale (fracimp_gl_integrator writes them in a row), the zero denominator in fast
+    # delays, the input and raw output histories: the core's TickFilter "I_r"
+    return Dynamic(locals=(("gl_L", f"fracimp_gl_memory({{v:f_low}}, {{v:T_in}}, {GL_MAX_MEMORY})"),
+                           ("gl_m", "(int64_t){v:rate_ratio}")),
+                   layout=(("I_r_b", "gl_L + 1"), ("I_r_scale", "1"), ("I_r_a", "gl_m * gl_L"), ("I_r_u", "gl_L + 1"),
+                           ("I_r_y", "gl_m * gl_L")),
+                   prepare="fracimp_gl_integrator({p:r}, {v:T_in}, (int)gl_L, {at:I_r_b})",
+                   what=f"the Grunwald-Letnikov memory that f_low, T_in and rate_ratio size (L = min({GL_MAX_MEMORY}, "
+                        "ceil(1/(f_low T_in))) samples in rate_ratio fast delays)")
+
+
 def _impedance_derived(core):
     groups = [("fracimp_derivative_filter({p:f_d}, {v:T_in}, {out})",
                ("d_a1", "d_a2", "d_v0", "d_v1", "d_v2", "d_c0", "d_c1", "d_c2", "d_dc"))]
-    if _gl_runtime(core):
+    if _gl_runtime(core) and not _gl_dynamic(core):  # else its memory (Model.dynamic)
         groups.append((f"fracimp_gl_integrator({{p:r}}, {{c:T_in}}, {core._Ir.num.size - 1}, {{out}})",
                        ("I_r_b", "I_r_scale")))
     return tuple(groups)
@@ -183,14 +224,16 @@ def _impedance_tunable(core):
     # 1/(f_low T_in) samples, embedded in rate_ratio fast delays): settable without one only, and so are
     # the band and order (checked as the core checks them, unused), and r, 0 or 1 (the tick
     # chooses the spring or the damper at run time), and method (one of its choices, unused). A
-    # Grünwald-Letnikov build reads f_low only (its memory): f_high and order are checked, unused.
+    # Grünwald-Letnikov build reads f_low only (its memory): f_high and order are checked, unused; with
+    # its sums as loops its memory is sized at initialisation (Model.dynamic): f_low and the grid too.
     return (("M_d", "B_d", "K_d", "J_n", "B_n", "f_d") + (("r", "f_high", "order") if _gl_runtime(core) else ())
+            + (("f_low",) + GRID if _gl_dynamic(core) else ())
             + (() if core.fractional else ("r", "method") + GRID + FIT_BAND))
 
 
 def _impedance_checks(core):
     checks = ()
-    if not core.fractional:  # the core's checks that read T_in and rate_ratio (FractionalImpedance)
+    if not core.fractional or _gl_dynamic(core):  # the core's checks that read T_in and rate_ratio
         checks += (("!({p:f_d} < 0.5 / {v:T_in})",
                     "f_d is outside the allowed range (0, 1/(2 T_in)) Hz (below the input Nyquist frequency)"),)
     if not core.fractional or _gl_runtime(core):
@@ -213,7 +256,8 @@ def _impedance_checks(core):
 
 MODELS = {
     "MotorPlant": Model(tunable=lambda core: ("M", "B", "x0", "v0")),
-    "FractionalImpedance": Model(tunable=_impedance_tunable, derived=_impedance_derived, checks=_impedance_checks),
+    "FractionalImpedance": Model(tunable=_impedance_tunable, derived=_impedance_derived, checks=_impedance_checks,
+                                 dynamic=_impedance_dynamic),
     "DobPowerAssist": Model(tunable=_dob_tunable, derived=_dob_derived, checks=_dob_checks, sized=_dob_sized,
                             variants=_dob_variants),
 }
@@ -281,13 +325,14 @@ def _derived_layout(spec, core, program, param_index, settable):
     return index, total, groups
 
 
-def _bindings(program, param_index, derived_index, file_consts, suffix=""):
-    """C bindings of the coefficients ``program`` reads: settable parameters, derived coefficients, and
-    the others declared at file scope (appended to ``file_consts``, named with ``suffix``)."""
-    runtime = {}
+def _bindings(program, param_index, derived_index, file_consts, suffix="", bound=None):
+    """C bindings of the coefficients ``program`` reads: ``bound`` (name -> binding), settable parameters,
+    derived coefficients, and the others declared at file scope (appended to ``file_consts``, named
+    with ``suffix``)."""
+    runtime = dict(bound or {})
     used = used_names(program)
     for cname, value in program.consts.items():
-        if cname not in used:
+        if cname not in used or cname in runtime:
             continue
         integer = isinstance(value, int) and not isinstance(value, bool)
         if cname in param_index:
@@ -313,14 +358,20 @@ def _c_text(name, text):
     return f"static const char {name}[] = {{\n    {body}}};"
 
 
-def _text_function(core, param_index, derived_index, file_consts):
-    """``fracimp_text`` (see fracimp_model.h) and ``TEXT_SIZE``: a Grünwald-Letnikov build with ``r``
-    settable writes the filter in use (``filters_json``'s text for the weights and scale computed in C;
-    the label's ``s^-r`` as ``%g``, as Python's ``:g``) once its parameters are prepared and ``r`` is
-    not the build's; else the build's text."""
+def _text_function(core, param_index, derived_index, file_consts, dyn=(None, (), None)):
+    """``fracimp_text``, ``fracimp_text_size`` (see fracimp_model.h) and ``TEXT_SIZE``: a
+    Grünwald-Letnikov build with ``r`` settable writes the filter in use (``filters_json``'s text for the
+    weights and scale computed in C; the label's ``s^-r`` as ``%g``, as Python's ``:g``) once its
+    parameters are prepared and ``r`` is not the build's; with its memory sized at run time (``dyn``:
+    the model's :class:`Dynamic`, its C locals and placeholder resolver) the memory, grid and
+    denominator too; else the build's text."""
     head = "const char *fracimp_text(const ModelData *d, const VarInfo *v, char *buf, size_t size) {"
+    fixed_size = ["size_t fracimp_text_size(const ModelData *d) {", "    (void)d;", "    return TEXT_SIZE;", "}", ""]
+    if dyn[0] is not None:
+        return _dynamic_text_function(core, param_index, file_consts, *dyn)
     if "r" not in param_index or not _gl_runtime(core):
-        return "\n".join([head, "    (void)d;", "    (void)buf;", "    (void)size;", "    return v->text;", "}", ""]), 1
+        return "\n".join([head, "    (void)d;", "    (void)buf;", "    (void)size;", "    return v->text;", "}", "",
+                          *fixed_size]), 1
     filt, mark = core._Ir.filter, "\x00"
     label = filt.label.replace(f"s^-{core.r:g}", "s^-" + mark)
     if label.count(mark) != 1:
@@ -348,9 +399,67 @@ def _text_function(core, param_index, derived_index, file_consts):
              "    used = fracimp_append(buf, size, used, text_label);",
              f"    sprintf(number, \"%g\", {r});",
              "    used = fracimp_append(buf, size, used, number);",
-             "    fracimp_append(buf, size, used, text_tail);", "    return buf;", "}", ""]
+             "    fracimp_append(buf, size, used, text_tail);", "    return buf;", "}", "", *fixed_size]
     size = sum(len(t.encode()) for t in pieces.values()) + 32 * (n + 2) + 2 * n + 1
     return "\n".join(lines), size
+
+
+def _dynamic_text_function(core, param_index, file_consts, dynamic, prelude, resolve):
+    """:func:`_text_function` of a Grünwald-Letnikov build whose memory is sized at run time: the text of
+    ``filters_json`` with the weights, scale, ``L``, the denominator (``1.0`` and ``rate_ratio L``
+    zeros), ``rate_ratio`` and ``T`` of the parameters in use, written where any of them is not the build's."""
+    filt, mark = core._Ir.filter, "\x00"
+    L = core._Ir.num.size - 1
+    label = filt.label.replace(f"L={L} ", f"L={mark} ").replace(f"s^-{core.r:g}", "s^-" + mark)
+    if label.count(mark) != 2:
+        raise ValueError(f"cannot find the memory and the order in the label {filt.label!r}")
+    entry = {"name": core._Ir.name, **filt.to_dict(), "label": label}
+    entry.update(num=mark, den=mark, rate_ratio=mark, T=mark, scale=mark)
+    text = json.dumps([entry])
+    quoted = json.dumps(mark)
+    parts = text.replace(quoted, quoted[1:-1]).split(quoted[1:-1])  # around num, den, rate_ratio, T, scale, L, r
+    if len(parts) != 8:
+        raise ValueError(f"cannot split the text of the filter {text!r}")
+    file_consts += [_c_text(f"text_{i}", part) for i, part in enumerate(parts)]
+    at = {n: i for i, (n, _) in enumerate(dynamic.layout)}
+    if at.get("I_r_b") != 0 or at.get("I_r_scale") != 1:
+        raise ValueError("the text expects the weights and the scale first in the memory")
+    same = " && ".join(f"{resolve('{p:%s}' % n)} == {c_double(getattr(core, n))}"
+                       for n in ("r", "f_low", "T_in", "rate_ratio") if n in param_index)
+    head = "const char *fracimp_text(const ModelData *d, const VarInfo *v, char *buf, size_t size) {"
+    body = [head, *(f"    {line}" for line in prelude), "    char number[32];", "    size_t used = 0;",
+            "    int64_t i;",
+            f"    if (!d->prepared || ({same})) return v->text;",
+            "    used = fracimp_append(buf, size, used, text_0);",
+            "    used = fracimp_append(buf, size, used, \"[\");",
+            "    for (i = 0; i <= gl_L; i++) {",
+            "        fracimp_repr(d->dyn[i], number);",
+            "        if (i) used = fracimp_append(buf, size, used, \", \");",
+            "        used = fracimp_append(buf, size, used, number);", "    }",
+            "    used = fracimp_append(buf, size, used, \"]\");",
+            "    used = fracimp_append(buf, size, used, text_1);",
+            "    used = fracimp_append(buf, size, used, \"[1.0\");",
+            "    for (i = 0; i < gl_m * gl_L; i++) used = fracimp_append(buf, size, used, \", 0.0\");",
+            "    used = fracimp_append(buf, size, used, \"]\");",
+            "    used = fracimp_append(buf, size, used, text_2);",
+            "    sprintf(number, \"%ld\", (long)gl_m);",
+            "    used = fracimp_append(buf, size, used, number);",
+            "    used = fracimp_append(buf, size, used, text_3);",
+            f"    fracimp_repr({resolve('{v:T_in}')}, number);",
+            "    used = fracimp_append(buf, size, used, number);",
+            "    used = fracimp_append(buf, size, used, text_4);",
+            "    fracimp_repr(d->dyn[gl_L + 1], number);",
+            "    used = fracimp_append(buf, size, used, number);",
+            "    used = fracimp_append(buf, size, used, text_5);",
+            "    sprintf(number, \"%ld\", (long)gl_L);",
+            "    used = fracimp_append(buf, size, used, number);",
+            "    used = fracimp_append(buf, size, used, text_6);",
+            f"    sprintf(number, \"%g\", {resolve('{p:r}')});",
+            "    used = fracimp_append(buf, size, used, number);",
+            "    fracimp_append(buf, size, used, text_7);", "    return buf;", "}", "",
+            "size_t fracimp_text_size(const ModelData *d) {", *(f"    {line}" for line in prelude),
+            "    return TEXT_SIZE + (size_t)((gl_L + 1) * 34 + gl_m * gl_L * 5);", "}", ""]
+    return "\n".join(body), sum(len(part.encode()) for part in parts) + 5 * 32 + 8
 
 
 def _core(name, params):
@@ -358,13 +467,14 @@ def _core(name, params):
     return slave, slave.core(**params)
 
 
-def _state_layout(core, capacity=None):
+def _state_layout(core, capacity=None, skip=()):
     """Offsets of a core's state keys in ``d->fs`` (floats) and ``d->is`` (counters; ``k`` first); a key
-    in ``capacity`` (key -> length) takes that many elements (its largest length at any settable value)."""
+    in ``capacity`` (key -> length) takes that many elements (its largest length at any settable value);
+    the keys in ``skip`` lie elsewhere (``d->dyn``)."""
     capacity = capacity or {}
     ints = [key for key in core.state if key in getattr(core, "INTEGER_STATE", ())]
     ints.sort(key=lambda key: key != "k")
-    floats = [key for key in core.state if key not in ints and key not in ("u", "y")]
+    floats = [key for key in core.state if key not in ints and key not in ("u", "y") and key not in skip]
     offsets, nf, ni = {}, 0, 0
     for key in ints:
         offsets[key] = f"d->is + {ni}"
@@ -391,10 +501,31 @@ def generate_sources(name, params=None, fmi_version=2, clocks=False):
     tunable = tunable_parameters(name, core, clocks and multirate)
     param_index = {n: i for i, n in enumerate(tunable)}
     sized = {key: spec for key, spec in MODELS[name].sized(core).items() if spec[0] in param_index}
-    offsets, nf, ni = _state_layout(core, {key: capacity for key, (_, capacity, _) in sized.items()})
+    dynamic = spec.dynamic(core)
+    dyn_names = {n for n, _ in dynamic.layout} if dynamic is not None else set()
+    offsets, nf, ni = _state_layout(core, {key: capacity for key, (_, capacity, _) in sized.items()},
+                                    {key for alias, (key, _, _) in program.states.items() if alias in dyn_names})
     # {v:NAME}: the parameter where it is settable, else the build's value
     settable = lambda text: re.sub(r"\{v:(\w+)\}", lambda m: "{%s:%s}" % ("p" if m.group(1) in param_index else "c",
                                                                           m.group(1)), text)
+
+    def resolve(text):  # {v:..}, {c:..}, {p:..} as C
+        text = re.sub(r"\{c:(\w+)\}", lambda m: c_double(getattr(core, m.group(1))), settable(text))
+        return re.sub(r"\{p:(\w+)\}", lambda m: f"d->params[{param_index[m.group(1)]}]", text)
+
+    # the memory the parameters size (Model.dynamic): where each name lies, its bindings and lengths
+    prelude, dyn_at, dyn_bound, dyn_lengths, dyn_total = [], {}, {}, {}, "0"
+    if dynamic is not None:
+        prelude = [f"const int64_t {n} = {resolve(expr)};" for n, expr in dynamic.locals]
+        for n, length in dynamic.layout:
+            dyn_at[n] = f"d->dyn + {dyn_total}"
+            if n in program.states:
+                dyn_lengths[n] = f"({length})"
+            elif isinstance(program.consts[n], (list, tuple)):
+                dyn_bound[n] = ("const double *const", dyn_at[n])
+            else:
+                dyn_bound[n] = f"d->dyn[{dyn_total}]"
+            dyn_total = f"({length})" if dyn_total == "0" else f"{dyn_total} + ({length})"
     derived_index, n_derived, groups = _derived_layout(spec, core, program, param_index, settable)
     calls, file_consts = [], []
     for g, start, baked, call, used_params in groups:
@@ -407,10 +538,17 @@ def generate_sources(name, params=None, fmi_version=2, clocks=False):
 
     checks = []  # in the order given (the core's order), before the coefficients
     for cond, message in spec.checks(core):
-        cond = re.sub(r"\{c:(\w+)\}", lambda m: c_double(getattr(core, m.group(1))), settable(cond))
-        cond = re.sub(r"\{p:(\w+)\}", lambda m: f"d->params[{param_index[m.group(1)]}]", cond)
+        cond = resolve(cond)
         checks += [f"if ({cond}) {{", f"    snprintf(msg, size, \"%s\", {_c_string(message)});", "    return 1;", "}"]
     calls = checks + calls
+    if dynamic is not None:  # after the checks: the coefficients in the memory (sized before this)
+        call = re.sub(r"\{at:(\w+)\}", lambda m: dyn_at[m.group(1)], resolve(dynamic.prepare))
+        calls += ["{", *(f"    {line}" for line in prelude), *(f"    (void){n};" for n, _ in dynamic.locals),
+                  f"    {call};", "}"]
+        size_function = ["size_t fracimp_dynamic_size(const ModelData *d) {", *(f"    {line}" for line in prelude),
+                         f"    return (size_t)({dyn_total});", "}"]
+    else:
+        size_function = ["size_t fracimp_dynamic_size(const ModelData *d) {", "    (void)d;", "    return 0;", "}"]
 
     rows = []
     counts = {"input": 0, "output": 0}
@@ -445,14 +583,15 @@ def generate_sources(name, params=None, fmi_version=2, clocks=False):
                     f"{'NULL' if text is None else text if kind == 'K_CALCULATED' else _c_string(text)}, "
                     f"{f'choices_{v.name}' if kind == 'K_PARAM' and v.type == 'String' else 'NULL'}}},")
 
-    states = {alias: offsets[key] for alias, (key, _, _) in program.states.items()}
+    states = {alias: dyn_at[alias] if alias in dyn_at else offsets[key] for alias, (key, _, _) in program.states.items()}
     if multirate:
         if any(any(x != 0 for x in values_) for values_ in core.state.values()):
             raise ValueError(f"{name}: the initial core state is not all zeros; the standalone reset assumes it")
         signature = "void fracimp_tick(ModelData *d, int sample, const double *u, double *y)"
         reset = ["void fracimp_reset_state(ModelData *d) {", "    memset(d->fs, 0, sizeof d->fs);",
                  "    memset(d->is, 0, sizeof d->is);", "    memset(d->held, 0, sizeof d->held);",
-                 "    memset(d->outputs, 0, sizeof d->outputs);", "}"]
+                 "    memset(d->outputs, 0, sizeof d->outputs);",
+                 "    if (d->n_dyn) memset(d->dyn, 0, d->n_dyn * sizeof d->dyn[0]);", "}"]
     else:
         signature = "void fracimp_step(ModelData *d, double h, const double *u, double *y)"
         rp = core.reset_program()
@@ -460,13 +599,13 @@ def generate_sources(name, params=None, fmi_version=2, clocks=False):
                             {c: f"d->params[{param_index[c]}]" for c in rp.consts}, "y"),
                  "void fracimp_reset_state(ModelData *d) {", "    reset_program(d, d->outputs);", "}"]
     lengths = {alias: sized[key][2] for alias, (key, _, _) in program.states.items()
-               if key in sized and sized[key][2] is not None}
+               if key in sized and sized[key][2] is not None} | dyn_lengths
     varied = spec.variants(core, tuple(param_index))
     if varied is None:
-        runtime = _bindings(program, param_index, derived_index, file_consts)
+        runtime = _bindings(program, param_index, derived_index, file_consts, bound=dyn_bound)
         if not multirate:
             runtime.update({a: f"u[{i}]" for i, a in enumerate(program.args[1:])})
-        step = c_function(program, signature, states, runtime, "y", lengths)
+        step = c_function(program, signature, states, runtime, "y", lengths, prelude)
     else:  # one tick per value of the parameters that shape it (each from the core built with those values)
         overrides, which = varied
         step, cases = "", []
@@ -476,20 +615,22 @@ def generate_sources(name, params=None, fmi_version=2, clocks=False):
             index_v, size_v, _ = _derived_layout(spec, core_v, program_v, param_index, settable)
             n_derived = max(n_derived, size_v)
             step += c_function(program_v, f"static {signature.replace('fracimp_tick', f'tick_{tag}')}", states,
-                               _bindings(program_v, param_index, index_v, file_consts, f"_{tag}"), "y", lengths)
+                               _bindings(program_v, param_index, index_v, file_consts, f"_{tag}", dyn_bound), "y",
+                               lengths, prelude)
             step += "\n"
             cases += [f"    {'default' if tag == len(overrides) - 1 else f'case {tag}'}:",
                       f"        tick_{tag}(d, sample, u, y);", "        break;"]
         which = re.sub(r"\{p:(\w+)\}", lambda m: f"d->params[{param_index[m.group(1)]}]", which)
         step += "\n".join([f"{signature} {{", f"    switch ({which}) {{", *cases, "    }", "}", ""])
-    text_function, text_size = _text_function(core, param_index, derived_index, file_consts)
+    text_function, text_size = _text_function(core, param_index, derived_index, file_consts,
+                                              (dynamic, prelude, resolve))
     lines = [
         f"/* {name}: generated by fracimp-fmu from the core's tick description; do not edit. */",
         "#include <math.h>", "#include <stdio.h>", "#include <string.h>", '#include "fracimp_model.h"',
         '#include "blocks.h"', '#include "maths.h"', "",
         *file_consts, "",
         "const VarInfo fracimp_variables[] = {", *rows, "};",
-        f"const size_t fracimp_n_variables = {len(rows)};", "", *reset, "",
+        f"const size_t fracimp_n_variables = {len(rows)};", "", *size_function, "", *reset, "",
     ]
     lines += ["int fracimp_prepare(ModelData *d, char *msg, size_t size) {", "    (void)msg;", "    (void)size;",
               *("    " + c for c in calls), "    return 0;", "}", "", step]
@@ -521,7 +662,10 @@ def generate_sources(name, params=None, fmi_version=2, clocks=False):
         if clocks and multirate:
             config.append(f"#define INPUT_PERIOD {c_double(core.T_in)}")
     model_c += "\n" + text_function
-    config += [f"#define TEXT_SIZE {text_size}", "#endif"]
+    config.append(f"#define TEXT_SIZE {text_size}")
+    if dynamic is not None:
+        config.append(f"#define DYNAMIC_WHAT {_c_string(dynamic.what)}")
+    config.append("#endif")
     return ({"model.c": model_c, "model_config.h": "\n".join(config) + "\n", **c_maths()}, slave, core, values)
 
 

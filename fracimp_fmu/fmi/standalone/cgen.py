@@ -97,7 +97,7 @@ def _lines(body, lengths, indent):
     return out
 
 
-def c_function(program, signature, states, consts, outputs, lengths=None):
+def c_function(program, signature, states, consts, outputs, lengths=None, prelude=()):
     """C text of ``program`` as the function ``signature``.
 
     Parameters
@@ -117,10 +117,12 @@ def c_function(program, signature, states, consts, outputs, lengths=None):
     lengths : dict, optional
         alias -> C expression of a history's length where it is known at run time only (its shifts
         move that many elements; the array behind ``states[alias]`` has room for the longest).
+    prelude : sequence of str, optional
+        C declarations before the state bindings (names that they and the lengths use).
     """
     used = used_names(program)
     consts = {name: expr for name, expr in consts.items() if name in used}
-    body = [f"{signature} {{"]
+    body = [f"{signature} {{", *(f"    {line}" for line in prelude)]
     lengths = {alias: spec[1] for alias, spec in program.states.items()} | dict(lengths or {})
     for alias, (key, _, kind) in program.states.items():
         ctype = "int64_t" if kind == "int" else "double"

@@ -149,6 +149,11 @@ void fracimp_gl_integrator(double r, double T, int L, double *out) {
     out[L + 1] = pow(T, -s);
 }
 
+int64_t fracimp_gl_memory(double f_low, double T, int64_t max) {
+    const double L = ceil(1.0 / (f_low * T));
+    return L < (double)max ? (int64_t)L : max;
+}
+
 void fracimp_velocity_weights(double m, double *out) {
     int p;
     for (p = 0; p < m; p++) out[p] = (2.0 * p + 1.0 - m) / (2.0 * m);

@@ -5,6 +5,7 @@
 #define FRACIMP_BLOCKS_H
 
 #include <stddef.h>
+#include <stdint.h>
 
 /* control.impedance.derivative_filter(f_d, T) and its _Biquad: out = {a1, a2, v0, v1, v2, c0, c1, c2, dc}
  * (den[1], den[2], the rows s H and s^2 H of num, and the DC value 1 + (a1 + a2)). */
@@ -23,6 +24,8 @@ void fracimp_dob_coefficients(double M_n, double B_n, double tau, int n, double 
  * scale} with w_j = w_(j-1) (1 - (1 - r)/j) (gl_weights(-r, L), a running product as numpy's cumprod),
  * scale = T^r. */
 void fracimp_gl_integrator(double r, double T, int L, double *out);
+/* The Grunwald-Letnikov memory of FractionalImpedance: min(max, ceil(1/(f_low T))) samples. */
+int64_t fracimp_gl_memory(double f_low, double T, int64_t max);
 
 /* control.dob.velocity_weights(m): out[p] = (2 p + 1 - m) / (2 m), p = 0 .. m - 1 (m an integer). */
 void fracimp_velocity_weights(double m, double *out);

@@ -23,8 +23,10 @@
  * fmi2DoStep(t, h) runs ticks is[0] .. k_end - 1 with k_end = max(is[0], ceil((t + h - t0) / FAST_PERIOD
  * - TICK_TOL)); a t more than TICK_TOL FAST_PERIOD away from the instance's own time is refused.
  *
- * Memory: fmi2Instantiate and fmi2GetFMUstate / fmi2DeSerializeFMUstate allocate (calloc); nothing
- * else does, fmi2DoStep never.
+ * Memory: fmi2Instantiate and fmi2GetFMUstate / fmi2DeSerializeFMUstate allocate (calloc), and the
+ * memory the parameters size (ModelData.dyn) and the text buffer are the host's (allocateMemory /
+ * freeMemory, else calloc / free), sized at fmi2ExitInitializationMode and fmi2SetFMUstate, freed at
+ * fmi2Reset, fmi2FreeFMUstate and fmi2FreeInstance; nothing else allocates, fmi2DoStep never.
  */
 #include <math.h>
 #include <stdarg.h>
@@ -42,7 +44,9 @@ static const char *const PHASE_NAMES[] = {"instantiated", "initialization mode",
 #define STATE_MAGIC 0x46524143494d5353ULL
 static const char SERIAL_TAG[8] = {'F', 'R', 'A', 'C', 'I', 'M', 'P', 'S'};
 #define GUID_FIELD 64
-#define SERIAL_SIZE (sizeof SERIAL_TAG + GUID_FIELD + 8 + sizeof(ModelData) + 8)
+/* bytes of a serialised state: SERIAL_BASE and its dynamic memory */
+#define SERIAL_BASE (sizeof SERIAL_TAG + GUID_FIELD + 8 + sizeof(ModelData) + 8)
+#define SERIAL_SIZE(d) (SERIAL_BASE + (d)->n_dyn * sizeof(double))
 
 typedef struct StateBlock {
     unsigned long long magic;
@@ -55,12 +59,15 @@ typedef struct {
     char *name;
     fmi2CallbackLogger logger;
     fmi2ComponentEnvironment env;
+    fmi2CallbackAllocateMemory allocate; /* the host's, or NULL: calloc */
+    fmi2CallbackFreeMemory release;
     int logging;
     int logged_error; /* an error was logged during the current call */
     StateBlock *states; /* the FMU states this instance handed out and has not freed */
     ModelData d;
     char msg[FRACIMP_MESSAGE_SIZE];
-    char text[TEXT_SIZE]; /* a calculated parameter's text (fracimp_text) */
+    char *text; /* a calculated parameter's text (fracimp_text), text_size bytes */
+    size_t text_size;
 } Instance;
 
 /* ------------------------------------------------------------------------------------------ logging */
@@ -119,6 +126,67 @@ static fmi2Status null_argument(Instance *in, const char *function, const char *
 static fmi2Status out_of_order(Instance *in, const char *function, const char *allowed) {
     keep_error(in, "%s called in %s; it is allowed only in %s", function, PHASE_NAMES[in->d.phase], allowed);
     return fmi2Error;
+}
+
+/* ------------------------------------------------------------------------------- memory */
+
+/* n zeroed objects of size bytes from the host (FMI 2.0 allocateMemory), else calloc. */
+static void *get_memory(Instance *in, size_t n, size_t size) {
+    return in->allocate && in->release ? in->allocate(n, size) : calloc(n, size);
+}
+
+static void put_memory(Instance *in, void *p) {
+    if (!p) return;
+    if (in->allocate && in->release)
+        in->release(p);
+    else
+        free(p);
+}
+
+/* d->dyn sized for n doubles (new memory is zeroed); 0, or 1 when out of memory (d unchanged). */
+static int size_dynamic(Instance *in, ModelData *d, size_t n) {
+    double *p = NULL;
+    if (d->n_dyn == n) return 0;
+    if (n) {
+        p = (double *)get_memory(in, n, sizeof *p);
+        if (!p) return 1;
+    }
+    put_memory(in, d->dyn);
+    d->dyn = p;
+    d->n_dyn = n;
+    return 0;
+}
+
+/* The text buffer at least n bytes; 0, or 1 when out of memory (unchanged). */
+static int size_text(Instance *in, size_t n) {
+    char *p;
+    if (n <= in->text_size) return 0;
+    p = (char *)get_memory(in, n, 1);
+    if (!p) return 1;
+    put_memory(in, in->text);
+    in->text = p;
+    in->text_size = n;
+    return 0;
+}
+
+/* *to = *from with a copy of from's dynamic memory in to's own; 0, or 1 when out of memory (to unchanged). */
+static int copy_data(Instance *in, ModelData *to, const ModelData *from) {
+    double *own;
+    if (size_dynamic(in, to, from->n_dyn)) return 1;
+    own = to->dyn;
+    *to = *from;
+    to->dyn = own;
+    if (from->n_dyn) memcpy(own, from->dyn, from->n_dyn * sizeof *own);
+    return 0;
+}
+
+#define OUT_OF_MEMORY "%s: cannot allocate %.0f bytes for " DYNAMIC_WHAT " (%.0f doubles) and the text of " \
+    "the calculated parameters (%.0f bytes)"
+#define OUT_OF_MEMORY_ARGS(function, doubles, text) \
+    function, (double)((doubles) * sizeof(double) + (text)), (double)(doubles), (double)(text)
+
+static void out_of_memory(Instance *in, const char *function, size_t doubles, size_t text) {
+    log_error(in, OUT_OF_MEMORY, OUT_OF_MEMORY_ARGS(function, doubles, text));
 }
 
 /* ------------------------------------------------------------------------------- life cycle */
@@ -180,7 +248,15 @@ FMI2_Export fmi2Component fmi2Instantiate(fmi2String instanceName, fmi2Type fmuT
     in->magic = INSTANCE_MAGIC;
     in->logger = functions->logger;
     in->env = functions->componentEnvironment;
+    in->allocate = functions->allocateMemory;
+    in->release = functions->freeMemory;
     in->logging = loggingOn ? 1 : 0;
+    if (size_text(in, TEXT_SIZE)) {
+        log_error(in, "fmi2Instantiate: out of memory");
+        free(in->name);
+        free(in);
+        return NULL;
+    }
     set_defaults(&in->d);
     return in;
 }
@@ -192,8 +268,11 @@ FMI2_Export void fmi2FreeInstance(fmi2Component c) {
     for (s = in->states; s; s = next) {
         next = s->next;
         s->magic = 0;
+        put_memory(in, s->d.dyn);
         free(s);
     }
+    put_memory(in, in->d.dyn);
+    put_memory(in, in->text);
     in->magic = 0;
     free(in->name);
     free(in);
@@ -254,11 +333,16 @@ FMI2_Export fmi2Status fmi2ExitInitializationMode(fmi2Component c) {
     in->d.phase = P_STEP;
     in->d.t_next = in->d.t0;
     in->d.h_prev = 0.0;
+    if (!in->d.kept) { /* the memory the parameters size, before the coefficients that go into it */
+        size_t n = fracimp_dynamic_size(&in->d), text = fracimp_text_size(&in->d);
+        if (size_dynamic(in, &in->d, n) || size_text(in, text))
+            keep_error(in, OUT_OF_MEMORY, OUT_OF_MEMORY_ARGS("fmi2ExitInitializationMode", n, text));
+    }
+    fracimp_reset_state(&in->d);
     if (!in->d.kept && fracimp_prepare(&in->d, why, sizeof why))
         keep_error(in, "fmi2ExitInitializationMode: invalid parameter: %s", why);
     else
         in->d.prepared = !in->d.kept;
-    fracimp_reset_state(&in->d);
     return done(in);
 }
 
@@ -273,6 +357,7 @@ FMI2_Export fmi2Status fmi2Terminate(fmi2Component c) {
 FMI2_Export fmi2Status fmi2Reset(fmi2Component c) {
     Instance *in = instance(c);
     if (!in) return fmi2Error;
+    size_dynamic(in, &in->d, 0); /* freed; sized again at initialisation */
     set_defaults(&in->d);
     return fmi2OK;
 }
@@ -364,7 +449,7 @@ FMI2_Export fmi2Status fmi2GetString(fmi2Component c, const fmi2ValueReference v
     if (!value) return null_argument(in, "fmi2GetString", "value");
     for (i = 0; i < nvr; i++) {
         const VarInfo *v = lookup(in, "fmi2GetString", vr[i], V_STRING);
-        value[i] = !v ? "" : v->kind == K_CALCULATED ? fracimp_text(&in->d, v, in->text, sizeof in->text)
+        value[i] = !v ? "" : v->kind == K_CALCULATED ? fracimp_text(&in->d, v, in->text, in->text_size)
                    : v->kind == K_PARAM ? v->choices[(int)in->d.params[v->index]] : v->text;
     }
     return done(in);
@@ -727,6 +812,14 @@ static StateBlock *new_state(Instance *in, const char *function) {
     return s;
 }
 
+/* Undo new_state (its block is the newest) when filling it failed. */
+static void drop_new_state(Instance *in, StateBlock *s) {
+    in->states = s->next;
+    s->magic = 0;
+    put_memory(in, s->d.dyn);
+    free(s);
+}
+
 FMI2_Export fmi2Status fmi2GetFMUstate(fmi2Component c, fmi2FMUstate *state) {
     Instance *in = instance(c);
     StateBlock *s;
@@ -739,7 +832,11 @@ FMI2_Export fmi2Status fmi2GetFMUstate(fmi2Component c, fmi2FMUstate *state) {
         s = new_state(in, "fmi2GetFMUstate");
         if (!s) return fmi2Error;
     }
-    s->d = in->d;
+    if (copy_data(in, &s->d, &in->d)) {
+        if (!*state) drop_new_state(in, s);
+        out_of_memory(in, "fmi2GetFMUstate", in->d.n_dyn, 0);
+        return fmi2Error;
+    }
     *state = s;
     return fmi2OK;
 }
@@ -751,7 +848,10 @@ FMI2_Export fmi2Status fmi2SetFMUstate(fmi2Component c, fmi2FMUstate state) {
     if (!state) return null_argument(in, "fmi2SetFMUstate", "FMUstate");
     s = registered(in, state);
     if (!s) return unknown_state(in, "fmi2SetFMUstate");
-    in->d = s->d;
+    if (size_text(in, fracimp_text_size(&s->d)) || copy_data(in, &in->d, &s->d)) {
+        out_of_memory(in, "fmi2SetFMUstate", s->d.n_dyn, fracimp_text_size(&s->d));
+        return fmi2Error;
+    }
     return fmi2OK;
 }
 
@@ -766,6 +866,7 @@ FMI2_Export fmi2Status fmi2FreeFMUstate(fmi2Component c, fmi2FMUstate *state) {
             StateBlock *s = *p;
             *p = s->next;
             s->magic = 0;
+            put_memory(in, s->d.dyn);
             free(s);
             *state = NULL;
             return fmi2OK;
@@ -790,28 +891,33 @@ FMI2_Export fmi2Status fmi2SerializedFMUstateSize(fmi2Component c, fmi2FMUstate 
     if (!state) return null_argument(in, "fmi2SerializedFMUstateSize", "FMUstate");
     if (!size) return null_argument(in, "fmi2SerializedFMUstateSize", "size");
     if (!registered(in, state)) return unknown_state(in, "fmi2SerializedFMUstateSize");
-    *size = SERIAL_SIZE;
+    *size = SERIAL_SIZE(&registered(in, state)->d);
     return fmi2OK;
 }
 
 /* Layout (native byte order: a state is for this binary): tag, GUID (NUL padded), payload size, the
- * ModelData, FNV-1a hash of the payload. */
+ * payload (the ModelData, its dyn pointer NULL, then its n_dyn doubles of dynamic memory), FNV-1a hash of
+ * the payload. */
 FMI2_Export fmi2Status fmi2SerializeFMUstate(fmi2Component c, fmi2FMUstate state, fmi2Byte data[], size_t size) {
     Instance *in = instance(c);
     StateBlock *s;
-    unsigned long long n = sizeof(ModelData), hash;
+    unsigned long long n, hash;
     char guid[GUID_FIELD];
     unsigned char *p = (unsigned char *)data;
+    ModelData flat;
     if (!in) return fmi2Error;
     if (!state) return null_argument(in, "fmi2SerializeFMUstate", "FMUstate");
     if (!data) return null_argument(in, "fmi2SerializeFMUstate", "serializedState");
     s = registered(in, state);
     if (!s) return unknown_state(in, "fmi2SerializeFMUstate");
-    if (size < SERIAL_SIZE) {
+    if (size < SERIAL_SIZE(&s->d)) {
         log_error(in, "fmi2SerializeFMUstate: size = %lu is smaller than the size reported by "
-                  "fmi2SerializedFMUstateSize, %lu", (unsigned long)size, (unsigned long)SERIAL_SIZE);
+                  "fmi2SerializedFMUstateSize, %lu", (unsigned long)size, (unsigned long)SERIAL_SIZE(&s->d));
         return fmi2Error;
     }
+    n = sizeof flat + s->d.n_dyn * sizeof(double);
+    flat = s->d;
+    flat.dyn = NULL;
     memset(guid, 0, sizeof guid);
     strncpy(guid, MODEL_GUID, sizeof guid - 1);
     memcpy(p, SERIAL_TAG, sizeof SERIAL_TAG);
@@ -820,9 +926,10 @@ FMI2_Export fmi2Status fmi2SerializeFMUstate(fmi2Component c, fmi2FMUstate state
     p += sizeof guid;
     memcpy(p, &n, 8);
     p += 8;
-    memcpy(p, &s->d, sizeof s->d);
-    hash = fnv1a(p, sizeof s->d);
-    p += sizeof s->d;
+    memcpy(p, &flat, sizeof flat);
+    if (s->d.n_dyn) memcpy(p + sizeof flat, s->d.dyn, s->d.n_dyn * sizeof(double));
+    hash = fnv1a(p, (size_t)n);
+    p += n;
     memcpy(p, &hash, 8);
     return fmi2OK;
 }
@@ -833,26 +940,32 @@ FMI2_Export fmi2Status fmi2DeSerializeFMUstate(fmi2Component c, const fmi2Byte d
     const unsigned char *p = (const unsigned char *)data;
     char guid[GUID_FIELD];
     unsigned long long n, hash;
+    size_t extra;
     ModelData d;
     StateBlock *s;
+    double *own;
     if (!in) return fmi2Error;
     if (!data) return null_argument(in, "fmi2DeSerializeFMUstate", "serializedState");
     if (!state) return null_argument(in, "fmi2DeSerializeFMUstate", "FMUstate");
     memset(guid, 0, sizeof guid);
     strncpy(guid, MODEL_GUID, sizeof guid - 1);
-    if (size != SERIAL_SIZE || memcmp(p, SERIAL_TAG, sizeof SERIAL_TAG) != 0
-        || memcmp(p + sizeof SERIAL_TAG, guid, sizeof guid) != 0) {
+    if (size < SERIAL_BASE || (size - SERIAL_BASE) % sizeof(double) != 0
+        || memcmp(p, SERIAL_TAG, sizeof SERIAL_TAG) != 0 || memcmp(p + sizeof SERIAL_TAG, guid, sizeof guid) != 0) {
         log_error(in, "fmi2DeSerializeFMUstate: the %lu bytes are not a fracimp-fmu FMU state of this "
-                  MODEL_NAME " binary (expected %lu bytes with its tag and GUID)", (unsigned long)size,
-                  (unsigned long)SERIAL_SIZE);
+                  MODEL_NAME " binary (expected %lu bytes and its dynamic memory, with its tag and GUID)",
+                  (unsigned long)size, (unsigned long)SERIAL_BASE);
         return fmi2Error;
     }
+    extra = size - SERIAL_BASE;
     p += sizeof SERIAL_TAG + sizeof guid;
     memcpy(&n, p, 8);
     memcpy(&d, p + 8, sizeof d);
-    memcpy(&hash, p + 8 + sizeof d, 8);
-    if (n != sizeof d || hash != fnv1a(p + 8, sizeof d) || d.phase < P_INSTANTIATED || d.phase > P_TERMINATED
-        || (d.kept != 0 && d.kept != 1) || memchr(d.error, 0, sizeof d.error) == NULL) {
+    memcpy(&hash, p + 8 + sizeof d + extra, 8);
+    if (n != sizeof d + extra || d.n_dyn != extra / sizeof(double) || d.dyn != NULL
+        || hash != fnv1a(p + 8, (size_t)n) || d.phase < P_INSTANTIATED || d.phase > P_TERMINATED
+        || (d.kept != 0 && d.kept != 1) || memchr(d.error, 0, sizeof d.error) == NULL
+        || (d.n_dyn != 0 && d.n_dyn != fracimp_dynamic_size(&d))
+        || (d.prepared && d.n_dyn != fracimp_dynamic_size(&d))) {
         log_error(in, "fmi2DeSerializeFMUstate: not a fracimp-fmu FMU state (damaged: size, hash or "
                   "contents do not check)");
         return fmi2Error;
@@ -864,7 +977,15 @@ FMI2_Export fmi2Status fmi2DeSerializeFMUstate(fmi2Component c, const fmi2Byte d
         s = new_state(in, "fmi2DeSerializeFMUstate");
         if (!s) return fmi2Error;
     }
+    if (size_dynamic(in, &s->d, d.n_dyn)) {
+        if (!*state) drop_new_state(in, s);
+        out_of_memory(in, "fmi2DeSerializeFMUstate", d.n_dyn, 0);
+        return fmi2Error;
+    }
+    own = s->d.dyn;
     s->d = d;
+    s->d.dyn = own;
+    if (d.n_dyn) memcpy(own, p + 8 + sizeof d, extra);
     *state = s;
     return fmi2OK;
 }

@@ -9,6 +9,8 @@
  *                                       is settable: use them where d is the ModelData)
  *   TICK_TOL, MAX_TICKS_PER_STEP        the tick contract; CONTINUITY_TOL for a plant
  *   TEXT_SIZE                           room for a calculated parameter's text written at run time
+ *                                       (at the build's parameters: fracimp_text_size for others)
+ *   DYNAMIC_WHAT                        what the memory the parameters size is, for messages
  */
 #ifndef FRACIMP_MODEL_H
 #define FRACIMP_MODEL_H
@@ -23,6 +25,9 @@
 /* The options of the build command that made this FMU (messages that say how to rebuild it). */
 #ifndef REBUILD_OPTIONS
 #define REBUILD_OPTIONS "--standalone"
+#endif
+#ifndef DYNAMIC_WHAT
+#define DYNAMIC_WHAT "the model's memory"
 #endif
 
 /* One FMU variable, in value-reference order. */
@@ -62,6 +67,9 @@ typedef struct {
     double derived[N_DERIVED + 1];
     int prepared;               /* fracimp_prepare succeeded: derived holds the coefficients in use */
     char error[FRACIMP_MESSAGE_SIZE];
+    double *dyn;                /* memory the parameters size (fracimp_dynamic_size doubles), allocated at
+                                 * initialisation, NULL where none; an FMU state holds its own copy */
+    size_t n_dyn;
 } ModelData;
 
 /* The model data of an instance of the FMI 2.0 plumbing (NULL if c is none); fmi3.c builds on it. */
@@ -70,7 +78,11 @@ ModelData *fracimp_instance_data(void *c);
 extern const VarInfo fracimp_variables[];
 extern const size_t fracimp_n_variables;
 
-/* Initial core state from the parameters (and the outputs it shows). */
+/* Doubles of memory that d's parameters size (d->dyn, allocated before fracimp_prepare; 0: none). */
+size_t fracimp_dynamic_size(const ModelData *d);
+/* Bytes of the text buffer fracimp_text needs at d's parameters (at least TEXT_SIZE). */
+size_t fracimp_text_size(const ModelData *d);
+/* Initial core state from the parameters (and the outputs it shows); d->dyn, if any, zeroed. */
 void fracimp_reset_state(ModelData *d);
 /* Check the parameters together and compute the derived coefficients; 0, or 1 with msg filled. */
 int fracimp_prepare(ModelData *d, char *msg, size_t size);
