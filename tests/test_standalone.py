@@ -286,6 +286,13 @@ def test_a_grunwald_letnikov_memory_is_sized_at_initialisation(tmp_path):
                    {"f_low": 0.3, "T_in": 1e-4, "rate_ratio": 3, "f_high": 1000.0}):  # L = 20000, the most
         got, want = _run_random(path, control.FractionalImpedance(method="gl", **params), n=300, params=params)
         assert np.array_equal(got, want), params
+    short = {"method": "gl", "f_low": 200.0, "f_high": 400.0}  # L = 5 in 2 delays: the core writes its sums out
+    short_path = build_model("FractionalImpedance", tmp_path / "short", short)
+    assert _declared(short_path)["f_low"] == ("parameter", "fixed")
+    for params in ({}, {"f_low": 20.0, "r": 0.3}):  # the C's loops add as the written-out sums
+        core = control.FractionalImpedance(**{**short, **params})
+        got, want = _run_random(short_path, core, n=300, params=params)
+        assert np.array_equal(got, want) and np.array_equal(np.signbit(got), np.signbit(want)), params
 
     md, f = _slave(path)
     vr = {v.name: v.valueReference for v in md.modelVariables}

@@ -25,11 +25,11 @@ and P_M), and
 a host that tries to set one to another value gets ``fmi2Error`` with the command that rebuilds the FMU.
 The other parameters are ``fixed`` (settable until ``fmi2ExitInitializationMode``), checked against the
 cores' ranges in C; what is closed-form is computed in C from them at initialisation (``Model.derived``:
-the derivative filter, the DOB's exact discretisations of Q and P_M and velocity weights,
-Grünwald-Letnikov weights), so that the tick grid (``T_in``, ``rate_ratio``) is settable where no
-fractional filter depends on it, and where a parameter sizes a state beyond a fixed capacity (the
-Grünwald-Letnikov memory: ``f_low``, ``T_in``, ``rate_ratio``) the plumbing allocates it at initialisation
-(``Model.dynamic``, ``ModelData.dyn``)
+the derivative filter, the DOB's exact discretisations of Q and P_M and velocity weights), so that
+the tick grid (``T_in``, ``rate_ratio``) is settable where no fractional filter depends on it; where
+parameters size a state beyond a fixed capacity (the Grünwald-Letnikov memory: ``f_low``, ``T_in``,
+``rate_ratio``) the plumbing allocates it at initialisation and the C computes its coefficients in it
+(``Model.dynamic``, ``ModelData.dyn``: the weights for any fractional ``r``)
 (:func:`tunable_parameters`; not with clocks, whose intervals are declared constant).
 """
 
@@ -106,12 +106,15 @@ class Dynamic:
     initialisation). ``locals``: ``(name, C expression)`` of int64 sizes, from parameters
     (placeholders as in :class:`Model`); ``layout``: ``(name, size)`` in order, the program's state
     aliases and coefficient names, ``size`` a C expression of the locals; ``prepare``: the C call that
-    computes the coefficients (``{at:NAME}``: where ``NAME`` lies); ``what``: the memory, for messages."""
+    computes the coefficients (``{at:NAME}``: where ``NAME`` lies); ``what``: the memory, for messages;
+    ``shape``: parameters over the build's of the core whose tick is written (the same statements, with
+    the histories as loops)."""
 
     locals: tuple
     layout: tuple
     prepare: str
     what: str
+    shape: dict = field(default_factory=dict)
 
 
 # The tick grid's parameters: settable where no filter depends on them, except in an FMI 3.0 build with
@@ -185,23 +188,22 @@ def _dob_variants(core, tunable):
 DEPENDENT_BOUNDS = {"f_d": ("T_in", lambda core: 0.5 / core.T_in)}  # below the input Nyquist frequency
 
 def _gl_runtime(core):
-    """A Grünwald-Letnikov build computes its weights in C: r settable (within the fractional orders)."""
+    """A Grünwald-Letnikov build computes its filter in C: r settable (within the fractional orders), and
+    f_low, T_in and rate_ratio, which size its memory (``1/(f_low T_in)`` samples in ``rate_ratio`` fast
+    delays, sized at initialisation: Model.dynamic)."""
     return core.method == "gl" and core.fractional
 
 
-def _gl_dynamic(core):
-    """A Grünwald-Letnikov build whose sums are loops (``longdot``, not written out): its memory,
-    ``1/(f_low T_in)`` samples in ``rate_ratio`` fast delays, is sized at initialisation, so ``f_low``,
-    ``T_in`` and ``rate_ratio`` are settable too."""
-    return _gl_runtime(core) and core._Ir.num.size + core._Ir.den_tail.size > UNROLL_MAX
-
-
 def _impedance_dynamic(core):
-    if not _gl_dynamic(core):
+    if not _gl_runtime(core):
         return None
     # the weights and scale (fracimp_gl_integrator writes them in a row), the zero denominator in fast
-    # delays, the input and raw output histories: the core's TickFilter "I_r"
-    return Dynamic(locals=(("gl_L", f"fracimp_gl_memory({{v:f_low}}, {{v:T_in}}, {GL_MAX_MEMORY})"),
+    # delays, the input and raw output histories: the core's TickFilter "I_r"; a memory short enough for
+    # the core to write its sums out is written from the core with a longer one (its sums as loops: the
+    # same additions in the same order)
+    short = core._Ir.num.size + core._Ir.den_tail.size <= UNROLL_MAX
+    return Dynamic(shape={"f_low": min(core.f_low, 1.0 / ((UNROLL_MAX + 1) * core.T_in))} if short else {},
+                   locals=(("gl_L", f"fracimp_gl_memory({{v:f_low}}, {{v:T_in}}, {GL_MAX_MEMORY})"),
                            ("gl_m", "(int64_t){v:rate_ratio}")),
                    layout=(("I_r_b", "gl_L + 1"), ("I_r_scale", "1"), ("I_r_a", "gl_m * gl_L"), ("I_r_u", "gl_L + 1"),
                            ("I_r_y", "gl_m * gl_L")),
@@ -211,12 +213,9 @@ def _impedance_dynamic(core):
 
 
 def _impedance_derived(core):
-    groups = [("fracimp_derivative_filter({p:f_d}, {v:T_in}, {out})",
-               ("d_a1", "d_a2", "d_v0", "d_v1", "d_v2", "d_c0", "d_c1", "d_c2", "d_dc"))]
-    if _gl_runtime(core) and not _gl_dynamic(core):  # else its memory (Model.dynamic)
-        groups.append((f"fracimp_gl_integrator({{p:r}}, {{c:T_in}}, {core._Ir.num.size - 1}, {{out}})",
-                       ("I_r_b", "I_r_scale")))
-    return tuple(groups)
+    # a Grünwald-Letnikov filter's weights: in its memory (Model.dynamic)
+    return (("fracimp_derivative_filter({p:f_d}, {v:T_in}, {out})",
+             ("d_a1", "d_a2", "d_v0", "d_v1", "d_v2", "d_c0", "d_c1", "d_c2", "d_dc")),)
 
 
 def _impedance_tunable(core):
@@ -224,20 +223,19 @@ def _impedance_tunable(core):
     # 1/(f_low T_in) samples, embedded in rate_ratio fast delays): settable without one only, and so are
     # the band and order (checked as the core checks them, unused), and r, 0 or 1 (the tick
     # chooses the spring or the damper at run time), and method (one of its choices, unused). A
-    # Grünwald-Letnikov build reads f_low only (its memory): f_high and order are checked, unused; with
-    # its sums as loops its memory is sized at initialisation (Model.dynamic): f_low and the grid too.
-    return (("M_d", "B_d", "K_d", "J_n", "B_n", "f_d") + (("r", "f_high", "order") if _gl_runtime(core) else ())
-            + (("f_low",) + GRID if _gl_dynamic(core) else ())
+    # Grünwald-Letnikov build reads f_low and the grid only (its memory, sized at initialisation:
+    # Model.dynamic): f_high and order are checked, unused.
+    return (("M_d", "B_d", "K_d", "J_n", "B_n", "f_d")
+            + (("r", "f_high", "order", "f_low") + GRID if _gl_runtime(core) else ())
             + (() if core.fractional else ("r", "method") + GRID + FIT_BAND))
 
 
 def _impedance_checks(core):
     checks = ()
-    if not core.fractional or _gl_dynamic(core):  # the core's checks that read T_in and rate_ratio
+    if not core.fractional or _gl_runtime(core):  # the core's checks that read T_in and rate_ratio
         checks += (("!({p:f_d} < 0.5 / {v:T_in})",
-                    "f_d is outside the allowed range (0, 1/(2 T_in)) Hz (below the input Nyquist frequency)"),)
-    if not core.fractional or _gl_runtime(core):
-        checks += (("!({v:f_low} < {p:f_high})", "f_low and f_high must satisfy 0 < f_low < f_high"),
+                    "f_d is outside the allowed range (0, 1/(2 T_in)) Hz (below the input Nyquist frequency)"),
+                   ("!({v:f_low} < {p:f_high})", "f_low and f_high must satisfy 0 < f_low < f_high"),
                    ("{p:f_high} > {v:rate_ratio} / (2.0 * {v:T_in})",
                     "f_high is above the fast Nyquist frequency rate_ratio/(2 T_in): choose a smaller T_in or a "
                     "larger rate_ratio, or rebuild with another band: fracimp build --standalone --set "
@@ -358,56 +356,25 @@ def _c_text(name, text):
     return f"static const char {name}[] = {{\n    {body}}};"
 
 
-def _text_function(core, param_index, derived_index, file_consts, dyn=(None, (), None)):
-    """``fracimp_text``, ``fracimp_text_size`` (see fracimp_model.h) and ``TEXT_SIZE``: a
-    Grünwald-Letnikov build with ``r`` settable writes the filter in use (``filters_json``'s text for the
-    weights and scale computed in C; the label's ``s^-r`` as ``%g``, as Python's ``:g``) once its
-    parameters are prepared and ``r`` is not the build's; with its memory sized at run time (``dyn``:
-    the model's :class:`Dynamic`, its C locals and placeholder resolver) the memory, grid and
-    denominator too; else the build's text."""
+def _text_function(core, param_index, file_consts, dyn=(None, (), None)):
+    """``fracimp_text``, ``fracimp_text_size`` (see fracimp_model.h) and ``TEXT_SIZE``: a model with a
+    memory sized at run time (``dyn``: its :class:`Dynamic`, C locals and placeholder resolver; a
+    Grünwald-Letnikov build) writes the text of the filter in use (:func:`_dynamic_text_function`); else
+    the build's text."""
     head = "const char *fracimp_text(const ModelData *d, const VarInfo *v, char *buf, size_t size) {"
     fixed_size = ["size_t fracimp_text_size(const ModelData *d) {", "    (void)d;", "    return TEXT_SIZE;", "}", ""]
     if dyn[0] is not None:
         return _dynamic_text_function(core, param_index, file_consts, *dyn)
-    if "r" not in param_index or not _gl_runtime(core):
-        return "\n".join([head, "    (void)d;", "    (void)buf;", "    (void)size;", "    return v->text;", "}", "",
-                          *fixed_size]), 1
-    filt, mark = core._Ir.filter, "\x00"
-    label = filt.label.replace(f"s^-{core.r:g}", "s^-" + mark)
-    if label.count(mark) != 1:
-        raise ValueError(f"cannot find the order in the label {filt.label!r}")
-    entry = {"name": core._Ir.name, **filt.to_dict(), "label": label}
-    entry.update(num=mark, scale=mark)
-    parts = json.dumps([entry]).split(json.dumps(mark))  # [head, middle, tail] around num and scale
-    head_text, middle, tail = parts[0], parts[1], parts[2]
-    label_head, label_tail = tail.split(json.dumps(mark)[1:-1])
-    pieces = {"text_head": head_text + "[", "text_middle": "]" + middle, "text_label": label_head,
-              "text_tail": label_tail}
-    file_consts += [_c_text(name, text) for name, text in pieces.items()]
-    n = len(filt.num)
-    b, scale, r = derived_index["I_r_b"], derived_index["I_r_scale"], f"d->params[{param_index['r']}]"
-    lines = [head, "    char number[32];", "    size_t used = 0;", "    int i;",
-             f"    if (!d->prepared || {r} == {c_double(core.r)}) return v->text;",
-             "    used = fracimp_append(buf, size, used, text_head);",
-             f"    for (i = 0; i < {n}; i++) {{",
-             f"        fracimp_repr(d->derived[{b} + i], number);",
-             "        if (i) used = fracimp_append(buf, size, used, \", \");",
-             "        used = fracimp_append(buf, size, used, number);", "    }",
-             "    used = fracimp_append(buf, size, used, text_middle);",
-             f"    fracimp_repr(d->derived[{scale}], number);",
-             "    used = fracimp_append(buf, size, used, number);",
-             "    used = fracimp_append(buf, size, used, text_label);",
-             f"    sprintf(number, \"%g\", {r});",
-             "    used = fracimp_append(buf, size, used, number);",
-             "    fracimp_append(buf, size, used, text_tail);", "    return buf;", "}", "", *fixed_size]
-    size = sum(len(t.encode()) for t in pieces.values()) + 32 * (n + 2) + 2 * n + 1
-    return "\n".join(lines), size
+    return "\n".join([head, "    (void)d;", "    (void)buf;", "    (void)size;", "    return v->text;", "}", "",
+                      *fixed_size]), 1
 
 
 def _dynamic_text_function(core, param_index, file_consts, dynamic, prelude, resolve):
-    """:func:`_text_function` of a Grünwald-Letnikov build whose memory is sized at run time: the text of
-    ``filters_json`` with the weights, scale, ``L``, the denominator (``1.0`` and ``rate_ratio L``
-    zeros), ``rate_ratio`` and ``T`` of the parameters in use, written where any of them is not the build's."""
+    """:func:`_text_function` of a Grünwald-Letnikov build: once its parameters are prepared, where any of
+    ``r``, ``f_low``, ``T_in``, ``rate_ratio`` is not the build's, the text of ``filters_json`` with the
+    weights and scale computed in C, ``L``, the denominator (``1.0`` and ``rate_ratio L`` zeros),
+    ``rate_ratio`` and ``T`` in use (numbers as Python's ``repr``; the label's ``s^-r`` as ``%g``, as
+    Python's ``:g``)."""
     filt, mark = core._Ir.filter, "\x00"
     L = core._Ir.num.size - 1
     label = filt.label.replace(f"L={L} ", f"L={mark} ").replace(f"s^-{core.r:g}", "s^-" + mark)
@@ -497,11 +464,12 @@ def generate_sources(name, params=None, fmi_version=2, clocks=False):
     multirate = is_multirate(slave.core)
     variables = core_variables(slave.core)
     values = {p.name: getattr(core, p.name) for p in slave.core.PARAMETERS}
-    program = core.program() if not multirate else core.tick_program()
     tunable = tunable_parameters(name, core, clocks and multirate)
     param_index = {n: i for i, n in enumerate(tunable)}
     sized = {key: spec for key, spec in MODELS[name].sized(core).items() if spec[0] in param_index}
     dynamic = spec.dynamic(core)
+    shaped = _core(name, {**params, **dynamic.shape})[1] if dynamic is not None and dynamic.shape else core
+    program = core.program() if not multirate else shaped.tick_program()
     dyn_names = {n for n, _ in dynamic.layout} if dynamic is not None else set()
     offsets, nf, ni = _state_layout(core, {key: capacity for key, (_, capacity, _) in sized.items()},
                                     {key for alias, (key, _, _) in program.states.items() if alias in dyn_names})
@@ -622,8 +590,7 @@ def generate_sources(name, params=None, fmi_version=2, clocks=False):
                       f"        tick_{tag}(d, sample, u, y);", "        break;"]
         which = re.sub(r"\{p:(\w+)\}", lambda m: f"d->params[{param_index[m.group(1)]}]", which)
         step += "\n".join([f"{signature} {{", f"    switch ({which}) {{", *cases, "    }", "}", ""])
-    text_function, text_size = _text_function(core, param_index, derived_index, file_consts,
-                                              (dynamic, prelude, resolve))
+    text_function, text_size = _text_function(core, param_index, file_consts, (dynamic, prelude, resolve))
     lines = [
         f"/* {name}: generated by fracimp-fmu from the core's tick description; do not edit. */",
         "#include <math.h>", "#include <stdio.h>", "#include <string.h>", '#include "fracimp_model.h"',
