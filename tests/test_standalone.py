@@ -264,7 +264,101 @@ def test_a_grunwald_letnikov_build_computes_its_filter_for_any_fractional_r_in_c
     assert refused.value.status == 3  # fmi2Error
     f.freeInstance()
     assert "rate_ratio/(2 T_in)" in _refused(path, {"f_high": 1500.0}, at_init=True)  # f_high: checked, unused
-    assert "--set FractionalImpedance.f_low=" in _refused(path, {"f_low": 2.0})  # sizes the memory
+
+
+def test_a_grunwald_letnikov_memory_is_sized_at_initialisation(tmp_path):
+    """f_low, T_in and rate_ratio of a Grünwald-Letnikov build size its memory (L = 1/(f_low T_in)
+    samples, at most 20000, in rate_ratio fast delays), allocated at initialisation through the host's
+    allocateMemory: the core's numbers and text bit for bit, a state carries its history whatever the
+    memory of the instance it is set in, and memory the host refuses is an fmi2Error that names it."""
+    import ctypes
+
+    from fmpy.fmi1 import FMICallException
+    from fmpy.fmi2 import (fmi2CallbackAllocateMemoryTYPE, fmi2CallbackFreeMemoryTYPE, fmi2CallbackFunctions,
+                           fmi2CallbackLoggerTYPE)
+
+    from fracimp_fmu.fmi.slave import filters_json
+
+    path = build_model("FractionalImpedance", tmp_path, {"method": "gl"})
+    assert {_declared(path)[n] for n in ("f_low", "T_in", "rate_ratio")} == {("parameter", "fixed")}
+    small = {"f_low": 20.0, "T_in": 2e-3, "rate_ratio": 4, "r": 0.7, "f_d": 150.0}  # L = 25: 100 fast delays
+    for params in (small, {"f_low": 200.0, "f_high": 400.0, "rate_ratio": 1},  # L = 5: the core writes its sums out
+                   {"f_low": 0.3, "T_in": 1e-4, "rate_ratio": 3, "f_high": 1000.0}):  # L = 20000, the most
+        got, want = _run_random(path, control.FractionalImpedance(method="gl", **params), n=300, params=params)
+        assert np.array_equal(got, want), params
+    short = {"method": "gl", "f_low": 200.0, "f_high": 400.0}  # L = 5 in 2 delays: the core writes its sums out
+    short_path = build_model("FractionalImpedance", tmp_path / "short", short)
+    assert _declared(short_path)["f_low"] == ("parameter", "fixed")
+    for params in ({}, {"f_low": 20.0, "r": 0.3}):  # the C's loops add as the written-out sums
+        core = control.FractionalImpedance(**{**short, **params})
+        got, want = _run_random(short_path, core, n=300, params=params)
+        assert np.array_equal(got, want) and np.array_equal(np.signbit(got), np.signbit(want)), params
+
+    md, f = _slave(path)
+    vr = {v.name: v.valueReference for v in md.modelVariables}
+    outs = [vr["F_m"], vr["v_est"]]
+
+    def start(params):
+        f.setupExperiment(startTime=0.0)
+        f.enterInitializationMode()
+        for k, v in params.items():
+            (f.setInteger if isinstance(v, int) else f.setReal)([vr[k]], [v])
+        f.exitInitializationMode()
+
+    def run(t, n):
+        rows = []
+        for i in range(n):
+            f.setReal([vr["x"]], [1e-3 * np.sin(0.1 * i + t)])
+            f.doStep(t, 5e-4)
+            t += 5e-4
+            rows.append(f.getReal(outs))
+        return t, rows
+
+    f.instantiate()
+    start(small)
+    t, _ = run(0.0, 400)
+    state = f.getFMUstate()
+    data = f.serializeFMUstate(state)
+    _, after = run(t, 200)
+    assert f.getString([vr["filter_coefficients"]])[0].decode() == filters_json(
+        control.FractionalImpedance(method="gl", **small))
+    f.reset()
+    start({})  # the build's memory: L = 1000 in 2 fast delays
+    run(0.0, 10)
+    default_state = f.getFMUstate()
+    assert len(f.serializeFMUstate(default_state)) - len(data) == 8 * (2 * 1001 + 2 * 2 * 1000 - 2 * 26 - 2 * 4 * 25)
+    for restored in (state, f.deSerializeFMUstate(data)):
+        f.setFMUstate(restored)
+        assert run(t, 200)[1] == after
+    f.freeInstance()
+
+    messages = []
+    libc = ctypes.CDLL(None)
+    libc.calloc.restype, libc.calloc.argtypes = ctypes.c_void_p, [ctypes.c_size_t, ctypes.c_size_t]
+    libc.free.argtypes = [ctypes.c_void_p]
+    callbacks = fmi2CallbackFunctions()
+    callbacks.logger = fmi2CallbackLoggerTYPE(lambda env, name, status, category, text: messages.append(text.decode()))
+    callbacks.allocateMemory = fmi2CallbackAllocateMemoryTYPE(lambda n, size: libc.calloc(n, size) if n * size < 10**6
+                                                              else None)  # a host short of memory
+    callbacks.freeMemory = fmi2CallbackFreeMemoryTYPE(libc.free)
+    md, f = _slave(path)
+    f.instantiate(callbacks=callbacks, loggingOn=True)
+    f.setupExperiment(startTime=0.0)
+    f.enterInitializationMode()
+    f.setReal([vr["f_low"]], [0.01])  # L = 20000 in 64 fast delays: 2 L + 3 + 2 * 64 L doubles (20.8 MB)
+    f.setInteger([vr["rate_ratio"]], [64])
+    with pytest.raises(FMICallException) as refused:
+        f.exitInitializationMode()
+    assert refused.value.status == 3
+    assert "fmi2ExitInitializationMode: cannot allocate" in messages[-1], messages
+    assert "the Grunwald-Letnikov memory that f_low, T_in and rate_ratio size" in messages[-1]
+    assert "(2600003 doubles)" in messages[-1]
+    with pytest.raises(FMICallException):
+        f.doStep(0.0, 5e-4)
+    f.reset()  # usable again
+    start(small)
+    f.doStep(0.0, 5e-4)
+    f.freeInstance()
 
 
 def _declared(path):
@@ -341,19 +435,20 @@ def test_the_tick_grid_is_settable_where_no_filter_depends_on_it(standalone, tmp
     params = {"rate_ratio": 64, "T_in": 2e-3}
     got, want = _run_random(dob, control.DobPowerAssist(**params), n=200, params=params)
     assert np.all(np.abs(got - want).max(axis=0) <= 1e-12 * np.abs(want).max(axis=0)), params
-    for params in ({"K_m": 5.0},):
-        name, value = next(iter(params.items()))
-        assert f"fracimp build --standalone --set DobPowerAssist.{name}={value:g}" in _refused(dob, params)
-
-    damper = build_model("DobPowerAssist", tmp_path / "damper", {"r_m": 0.0})  # K_m adds to B_m: settable
-    params = {"K_m": 3.0, "T_in": 2e-3}
-    got, want = _run_random(damper, control.DobPowerAssist(r_m=0.0, **params), n=400, params=params)
-    assert np.all(np.abs(got - want).max(axis=0) <= 1e-12 * np.abs(want).max(axis=0))
+    # P_M with one state or two, chosen at initialisation: K_m and r_m settable where nothing is fitted
+    assert _declared(dob)["K_m"] == _declared(dob)["r_m"] == ("parameter", "fixed")
+    for params in ({"K_m": 3.0, "r_m": 0.0, "T_in": 2e-3}, {"K_m": 50.0, "r_m": 1.0}, {"K_m": 20.0, "r_m": 1.0, "q": 3.0}):
+        got, want = _run_random(dob, control.DobPowerAssist(**params), n=400, params=params)
+        assert np.all(np.abs(got - want).max(axis=0) <= 1e-12 * np.abs(want).max(axis=0)), params
+    assert "--set DobPowerAssist.K_m=VALUE --set DobPowerAssist.r_m=VALUE" in _refused(dob, {"K_m": 5.0}, at_init=True)
     spring = build_model("DobPowerAssist", tmp_path / "dob_spring", {"r_m": 1.0, "K_m": 50.0})
-    params = {"K_m": 20.0}
-    got, want = _run_random(spring, control.DobPowerAssist(r_m=1.0, **params), n=400, params=params)
-    assert np.all(np.abs(got - want).max(axis=0) <= 1e-12 * np.abs(want).max(axis=0))
-    assert "--set DobPowerAssist.K_m=0" in _refused(spring, {"K_m": 0.0}, at_init=True)  # no spring: one state less
+    for params in ({"K_m": 20.0}, {"K_m": 0.0}, {"r_m": 0.0}, {"K_m": 0.0, "r_m": 1.5}):  # the spring dropped
+        got, want = _run_random(spring, control.DobPowerAssist(**{"r_m": 1.0, "K_m": 50.0, **params}), n=400,
+                                params=params)
+        assert np.all(np.abs(got - want).max(axis=0) <= 1e-12 * np.abs(want).max(axis=0)), params
+    fitted_pm = build_model("DobPowerAssist", tmp_path / "dob_fitted_pm", {"K_m": 50.0})  # r_m = 0.5: a fit
+    assert _declared(fitted_pm)["K_m"] == _declared(fitted_pm)["r_m"] == ("local", "constant")
+    assert "--set DobPowerAssist.K_m=0" in _refused(fitted_pm, {"K_m": 0.0})
 
     fitted = build_model("DobPowerAssist", tmp_path / "fitted", {"q": 1.5})
     assert _declared(fitted)["T_in"] == ("local", "constant")

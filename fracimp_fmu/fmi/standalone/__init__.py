@@ -20,13 +20,16 @@ Event Mode (:func:`.description.model_description3`, the header of ``c/fmi3.c``)
 
 What can change when. The fractional filters are made at build time, from the parameters given by
 ``--set`` (else the defaults): the parameters they depend on are ``constant`` variables of the
-standalone FMU (a state a parameter sizes has room for its largest value: the DOB's force history), and
+standalone FMU (a state a parameter sizes has room for its largest value: the DOB's force history, Q chain
+and P_M), and
 a host that tries to set one to another value gets ``fmi2Error`` with the command that rebuilds the FMU.
 The other parameters are ``fixed`` (settable until ``fmi2ExitInitializationMode``), checked against the
 cores' ranges in C; what is closed-form is computed in C from them at initialisation (``Model.derived``:
-the derivative filter, the DOB's exact discretisations of Q and P_M and velocity weights,
-Grünwald-Letnikov weights), so that the tick grid (``T_in``, ``rate_ratio``) is settable where no
-fractional filter depends on it
+the derivative filter, the DOB's exact discretisations of Q and P_M and velocity weights), so that
+the tick grid (``T_in``, ``rate_ratio``) is settable where no fractional filter depends on it; where
+parameters size a state beyond a fixed capacity (the Grünwald-Letnikov memory: ``f_low``, ``T_in``,
+``rate_ratio``) the plumbing allocates it at initialisation and the C computes its coefficients in it
+(``Model.dynamic``, ``ModelData.dyn``: the weights for any fractional ``r``)
 (:func:`tunable_parameters`; not with clocks, whose intervals are declared constant).
 """
 
@@ -43,6 +46,8 @@ from pathlib import Path
 
 from ...control.core import MultirateCore
 from ...control.dob import Q_MAX
+from ...control.impedance import GL_MAX_MEMORY
+from ...control.program import UNROLL_MAX
 from ..build import FMU_NAMES, SCRIPTS_DIR, load_slave_class
 from ..slave import _CONTINUITY_TOL, filters_json
 from ..variables import core_variables, is_multirate
@@ -80,16 +85,36 @@ class Model:
     program's names) shifted, or None (not a history); where ``parameter`` is a constant of the build,
     the length is the build's.
     A derived call that reads no settable parameter is left out (its coefficients are the build's).
-    ``variants(core)``: ``(parameter, values, C index)`` where a settable parameter shapes the tick
-    itself: the C has the tick of the core built with each of ``values`` and runs the one at ``C index``
-    (an expression of ``{p}``, the parameter); the derived calls must then put what a value sizes last.
+    ``variants(core, tunable)``: ``(overrides, C index)`` where settable parameters shape the tick
+    itself: the C has the tick of the core built with each of the ``overrides`` (dicts of parameter
+    values) and runs the one at ``C index`` (an expression of ``{p:NAME}``); the derived calls must then
+    put what a value sizes last; None: one tick. ``dynamic(core)``: a :class:`Dynamic` where settable
+    parameters size states beyond any fixed capacity (allocated at initialisation), else None.
     """
 
     tunable: object
     derived: object = field(default=lambda core: ())
     checks: object = field(default=lambda core: ())
     sized: object = field(default=lambda core: {})
-    variants: object = field(default=lambda core: None)
+    variants: object = field(default=lambda core, tunable: None)
+    dynamic: object = field(default=lambda core: None)
+
+
+@dataclass(frozen=True)
+class Dynamic:
+    """States and coefficients in the memory the parameters size (``ModelData.dyn``, allocated at
+    initialisation). ``locals``: ``(name, C expression)`` of int64 sizes, from parameters
+    (placeholders as in :class:`Model`); ``layout``: ``(name, size)`` in order, the program's state
+    aliases and coefficient names, ``size`` a C expression of the locals; ``prepare``: the C call that
+    computes the coefficients (``{at:NAME}``: where ``NAME`` lies); ``what``: the memory, for messages;
+    ``shape``: parameters over the build's of the core whose tick is written (the same statements, with
+    the histories as loops)."""
+
+    locals: tuple
+    layout: tuple
+    prepare: str
+    what: str
+    shape: dict = field(default_factory=dict)
 
 
 # The tick grid's parameters: settable where no filter depends on them, except in an FMI 3.0 build with
@@ -105,15 +130,15 @@ def _dob_tunable(core):
     # tau_q shapes the fitted fractional part of Q: settable only when q is an integer, and so is q (a
     # tick for each number of lags, Model.variants; a fractional q is refused, checked); the tick grid
     # only when no part is fitted (the exact discretisations of Q and P_M, the velocity weights are
-    # computed in C, the force history has room for the largest rate_ratio); K_m where P_M keeps its
-    # states: a damper (r_m = 0) or a spring that stays one (r_m = 1, K_m > 0, checked); else r_m where
-    # K_m is a constant 0 (checked, unused).
+    # computed in C, the force history has room for the largest rate_ratio); K_m and r_m where P_M has no
+    # fitted part (K_m = 0 or r_m integer; a fractional r_m with K_m > 0 is refused, checked): the C has
+    # the tick of P_M with one state (damper) and with two (spring, K_m > 0 and r_m = 1), Model.variants.
     from ...control.dob import needs_fit
 
-    k_m = core.r_m == 0.0 or (core.r_m == 1.0 and core.K_m > 0)
+    fitted_pm = core.K_m > 0.0 and core.r_m not in (0.0, 1.0)
     return (("A", "M_n", "B_n", "M_m", "B_m") + (("tau_q", "q") if core.q == int(core.q) else ())
             + (() if needs_fit(core.parameters()) else GRID + FIT_BAND)
-            + (("K_m",) if k_m else ("r_m",) if core.K_m == 0.0 else ()))
+            + (() if fitted_pm else ("K_m", "r_m")))
 
 
 def _dob_checks(core):
@@ -122,10 +147,11 @@ def _dob_checks(core):
         checks += (("{p:q} != floor({p:q})",
                     "a fractional q needs a fit of its fractional part: this standalone FMU was built for an "
                     "integer q; rebuild it: fracimp build --standalone --set DobPowerAssist.q=VALUE"),)
-    if core.r_m == 1.0 and core.K_m > 0.0:
-        checks += (("!({p:K_m} > 0.0)",
-                    "K_m = 0 removes the spring (r_m = 1) this standalone FMU was built with: K_m must be in (0, "
-                    "1e+08]; rebuild it: fracimp build --standalone --set DobPowerAssist.K_m=0"),)
+    if not (core.K_m > 0.0 and core.r_m not in (0.0, 1.0)):
+        checks += (("{p:K_m} > 0.0 && !({p:r_m} == 0.0 || {p:r_m} == 1.0)",
+                    "a fractional r_m with K_m > 0 needs a fit of s^-r_m: this standalone FMU was built without "
+                    "one (r_m = 0 or 1, or K_m = 0); rebuild it: fracimp build --standalone --set "
+                    "DobPowerAssist.K_m=VALUE --set DobPowerAssist.r_m=VALUE"),)
     return checks
 
 
@@ -136,16 +162,25 @@ def _dob_derived(core):
              *[f"pm_phi{i}" for i in range(m)], "pm_g"]
     return (("fracimp_velocity_weights({v:rate_ratio}, {out})", (("c_v", RATE_RATIO_MAX),)),
             ("fracimp_dob_coefficients({v:M_n}, {v:B_n}, {v:tau_q}, (int){v:q}, {v:M_m}, {v:B_m}, {v:K_m}, "
-             "{c:r_m}, {v:T_in} / {v:rate_ratio}, {out})", names))
+             "{v:r_m}, {v:T_in} / {v:rate_ratio}, {out})", names))
 
 
 def _dob_sized(core):
-    # the force history: rate_ratio + 1 ticks; the Q chain: floor(q) lags
-    return {"F_hist": ("rate_ratio", RATE_RATIO_MAX + 1, "rate_ratio + 1"), "qi": ("q", Q_LAGS_MAX, None)}
+    # the force history: rate_ratio + 1 ticks; the Q chain: floor(q) lags; P_M: 1 or 2 states
+    return {"F_hist": ("rate_ratio", RATE_RATIO_MAX + 1, "rate_ratio + 1"), "qi": ("q", Q_LAGS_MAX, None),
+            "pm": ("K_m", 2, None)}
 
 
-def _dob_variants(core):
-    return "q", tuple(float(n) for n in range(1, Q_LAGS_MAX + 1)), "(int){p} - 1"
+def _dob_variants(core, tunable):
+    # a tick for each number of lags of Q (q settable) and for P_M without and with its spring (K_m and
+    # r_m settable): index = lags - 1, times 2, plus 1 for the spring
+    lags = [{"q": float(n)} for n in range(1, Q_LAGS_MAX + 1)] if "q" in tunable else [{}]
+    springs = [{"K_m": 0.0, "r_m": 0.0}, {"K_m": 1.0, "r_m": 1.0}] if "K_m" in tunable else [{}]
+    if len(lags) * len(springs) == 1:
+        return None
+    index = [f"((int){{p:q}} - 1) * {len(springs)}" if len(lags) > 1 else "0",
+             "({p:K_m} > 0.0 && {p:r_m} == 1.0)" if len(springs) > 1 else "0"]
+    return [{**a, **b} for a in lags for b in springs], " + ".join(index)
 
 
 # Upper bounds that depend on other parameters: (the parameter, the bound at the build's value); where
@@ -153,17 +188,34 @@ def _dob_variants(core):
 DEPENDENT_BOUNDS = {"f_d": ("T_in", lambda core: 0.5 / core.T_in)}  # below the input Nyquist frequency
 
 def _gl_runtime(core):
-    """A Grünwald-Letnikov build computes its weights in C: r settable (within the fractional orders)."""
+    """A Grünwald-Letnikov build computes its filter in C: r settable (within the fractional orders), and
+    f_low, T_in and rate_ratio, which size its memory (``1/(f_low T_in)`` samples in ``rate_ratio`` fast
+    delays, sized at initialisation: Model.dynamic)."""
     return core.method == "gl" and core.fractional
 
 
+def _impedance_dynamic(core):
+    if not _gl_runtime(core):
+        return None
+    # the weights and scale (fracimp_gl_integrator writes them in a row), the zero denominator in fast
+    # delays, the input and raw output histories: the core's TickFilter "I_r"; a memory short enough for
+    # the core to write its sums out is written from the core with a longer one (its sums as loops: the
+    # same additions in the same order)
+    short = core._Ir.num.size + core._Ir.den_tail.size <= UNROLL_MAX
+    return Dynamic(shape={"f_low": min(core.f_low, 1.0 / ((UNROLL_MAX + 1) * core.T_in))} if short else {},
+                   locals=(("gl_L", f"fracimp_gl_memory({{v:f_low}}, {{v:T_in}}, {GL_MAX_MEMORY})"),
+                           ("gl_m", "(int64_t){v:rate_ratio}")),
+                   layout=(("I_r_b", "gl_L + 1"), ("I_r_scale", "1"), ("I_r_a", "gl_m * gl_L"), ("I_r_u", "gl_L + 1"),
+                           ("I_r_y", "gl_m * gl_L")),
+                   prepare="fracimp_gl_integrator({p:r}, {v:T_in}, (int)gl_L, {at:I_r_b})",
+                   what=f"the Grunwald-Letnikov memory that f_low, T_in and rate_ratio size (L = min({GL_MAX_MEMORY}, "
+                        "ceil(1/(f_low T_in))) samples in rate_ratio fast delays)")
+
+
 def _impedance_derived(core):
-    groups = [("fracimp_derivative_filter({p:f_d}, {v:T_in}, {out})",
-               ("d_a1", "d_a2", "d_v0", "d_v1", "d_v2", "d_c0", "d_c1", "d_c2", "d_dc"))]
-    if _gl_runtime(core):
-        groups.append((f"fracimp_gl_integrator({{p:r}}, {{c:T_in}}, {core._Ir.num.size - 1}, {{out}})",
-                       ("I_r_b", "I_r_scale")))
-    return tuple(groups)
+    # a Grünwald-Letnikov filter's weights: in its memory (Model.dynamic)
+    return (("fracimp_derivative_filter({p:f_d}, {v:T_in}, {out})",
+             ("d_a1", "d_a2", "d_v0", "d_v1", "d_v2", "d_c0", "d_c1", "d_c2", "d_dc")),)
 
 
 def _impedance_tunable(core):
@@ -171,18 +223,19 @@ def _impedance_tunable(core):
     # 1/(f_low T_in) samples, embedded in rate_ratio fast delays): settable without one only, and so are
     # the band and order (checked as the core checks them, unused), and r, 0 or 1 (the tick
     # chooses the spring or the damper at run time), and method (one of its choices, unused). A
-    # Grünwald-Letnikov build reads f_low only (its memory): f_high and order are checked, unused.
-    return (("M_d", "B_d", "K_d", "J_n", "B_n", "f_d") + (("r", "f_high", "order") if _gl_runtime(core) else ())
+    # Grünwald-Letnikov build reads f_low and the grid only (its memory, sized at initialisation:
+    # Model.dynamic): f_high and order are checked, unused.
+    return (("M_d", "B_d", "K_d", "J_n", "B_n", "f_d")
+            + (("r", "f_high", "order", "f_low") + GRID if _gl_runtime(core) else ())
             + (() if core.fractional else ("r", "method") + GRID + FIT_BAND))
 
 
 def _impedance_checks(core):
     checks = ()
-    if not core.fractional:  # the core's checks that read T_in and rate_ratio (FractionalImpedance)
+    if not core.fractional or _gl_runtime(core):  # the core's checks that read T_in and rate_ratio
         checks += (("!({p:f_d} < 0.5 / {v:T_in})",
-                    "f_d is outside the allowed range (0, 1/(2 T_in)) Hz (below the input Nyquist frequency)"),)
-    if not core.fractional or _gl_runtime(core):
-        checks += (("!({v:f_low} < {p:f_high})", "f_low and f_high must satisfy 0 < f_low < f_high"),
+                    "f_d is outside the allowed range (0, 1/(2 T_in)) Hz (below the input Nyquist frequency)"),
+                   ("!({v:f_low} < {p:f_high})", "f_low and f_high must satisfy 0 < f_low < f_high"),
                    ("{p:f_high} > {v:rate_ratio} / (2.0 * {v:T_in})",
                     "f_high is above the fast Nyquist frequency rate_ratio/(2 T_in): choose a smaller T_in or a "
                     "larger rate_ratio, or rebuild with another band: fracimp build --standalone --set "
@@ -201,7 +254,8 @@ def _impedance_checks(core):
 
 MODELS = {
     "MotorPlant": Model(tunable=lambda core: ("M", "B", "x0", "v0")),
-    "FractionalImpedance": Model(tunable=_impedance_tunable, derived=_impedance_derived, checks=_impedance_checks),
+    "FractionalImpedance": Model(tunable=_impedance_tunable, derived=_impedance_derived, checks=_impedance_checks,
+                                 dynamic=_impedance_dynamic),
     "DobPowerAssist": Model(tunable=_dob_tunable, derived=_dob_derived, checks=_dob_checks, sized=_dob_sized,
                             variants=_dob_variants),
 }
@@ -269,13 +323,14 @@ def _derived_layout(spec, core, program, param_index, settable):
     return index, total, groups
 
 
-def _bindings(program, param_index, derived_index, file_consts, suffix=""):
-    """C bindings of the coefficients ``program`` reads: settable parameters, derived coefficients, and
-    the others declared at file scope (appended to ``file_consts``, named with ``suffix``)."""
-    runtime = {}
+def _bindings(program, param_index, derived_index, file_consts, suffix="", bound=None):
+    """C bindings of the coefficients ``program`` reads: ``bound`` (name -> binding), settable parameters,
+    derived coefficients, and the others declared at file scope (appended to ``file_consts``, named
+    with ``suffix``)."""
+    runtime = dict(bound or {})
     used = used_names(program)
     for cname, value in program.consts.items():
-        if cname not in used:
+        if cname not in used or cname in runtime:
             continue
         integer = isinstance(value, int) and not isinstance(value, bool)
         if cname in param_index:
@@ -301,44 +356,77 @@ def _c_text(name, text):
     return f"static const char {name}[] = {{\n    {body}}};"
 
 
-def _text_function(core, param_index, derived_index, file_consts):
-    """``fracimp_text`` (see fracimp_model.h) and ``TEXT_SIZE``: a Grünwald-Letnikov build with ``r``
-    settable writes the filter in use (``filters_json``'s text for the weights and scale computed in C;
-    the label's ``s^-r`` as ``%g``, as Python's ``:g``) once its parameters are prepared and ``r`` is
-    not the build's; else the build's text."""
+def _text_function(core, param_index, file_consts, dyn=(None, (), None)):
+    """``fracimp_text``, ``fracimp_text_size`` (see fracimp_model.h) and ``TEXT_SIZE``: a model with a
+    memory sized at run time (``dyn``: its :class:`Dynamic`, C locals and placeholder resolver; a
+    Grünwald-Letnikov build) writes the text of the filter in use (:func:`_dynamic_text_function`); else
+    the build's text."""
     head = "const char *fracimp_text(const ModelData *d, const VarInfo *v, char *buf, size_t size) {"
-    if "r" not in param_index or not _gl_runtime(core):
-        return "\n".join([head, "    (void)d;", "    (void)buf;", "    (void)size;", "    return v->text;", "}", ""]), 1
+    fixed_size = ["size_t fracimp_text_size(const ModelData *d) {", "    (void)d;", "    return TEXT_SIZE;", "}", ""]
+    if dyn[0] is not None:
+        return _dynamic_text_function(core, param_index, file_consts, *dyn)
+    return "\n".join([head, "    (void)d;", "    (void)buf;", "    (void)size;", "    return v->text;", "}", "",
+                      *fixed_size]), 1
+
+
+def _dynamic_text_function(core, param_index, file_consts, dynamic, prelude, resolve):
+    """:func:`_text_function` of a Grünwald-Letnikov build: once its parameters are prepared, where any of
+    ``r``, ``f_low``, ``T_in``, ``rate_ratio`` is not the build's, the text of ``filters_json`` with the
+    weights and scale computed in C, ``L``, the denominator (``1.0`` and ``rate_ratio L`` zeros),
+    ``rate_ratio`` and ``T`` in use (numbers as Python's ``repr``; the label's ``s^-r`` as ``%g``, as
+    Python's ``:g``)."""
     filt, mark = core._Ir.filter, "\x00"
-    label = filt.label.replace(f"s^-{core.r:g}", "s^-" + mark)
-    if label.count(mark) != 1:
-        raise ValueError(f"cannot find the order in the label {filt.label!r}")
+    L = core._Ir.num.size - 1
+    label = filt.label.replace(f"L={L} ", f"L={mark} ").replace(f"s^-{core.r:g}", "s^-" + mark)
+    if label.count(mark) != 2:
+        raise ValueError(f"cannot find the memory and the order in the label {filt.label!r}")
     entry = {"name": core._Ir.name, **filt.to_dict(), "label": label}
-    entry.update(num=mark, scale=mark)
-    parts = json.dumps([entry]).split(json.dumps(mark))  # [head, middle, tail] around num and scale
-    head_text, middle, tail = parts[0], parts[1], parts[2]
-    label_head, label_tail = tail.split(json.dumps(mark)[1:-1])
-    pieces = {"text_head": head_text + "[", "text_middle": "]" + middle, "text_label": label_head,
-              "text_tail": label_tail}
-    file_consts += [_c_text(name, text) for name, text in pieces.items()]
-    n = len(filt.num)
-    b, scale, r = derived_index["I_r_b"], derived_index["I_r_scale"], f"d->params[{param_index['r']}]"
-    lines = [head, "    char number[32];", "    size_t used = 0;", "    int i;",
-             f"    if (!d->prepared || {r} == {c_double(core.r)}) return v->text;",
-             "    used = fracimp_append(buf, size, used, text_head);",
-             f"    for (i = 0; i < {n}; i++) {{",
-             f"        fracimp_repr(d->derived[{b} + i], number);",
-             "        if (i) used = fracimp_append(buf, size, used, \", \");",
-             "        used = fracimp_append(buf, size, used, number);", "    }",
-             "    used = fracimp_append(buf, size, used, text_middle);",
-             f"    fracimp_repr(d->derived[{scale}], number);",
-             "    used = fracimp_append(buf, size, used, number);",
-             "    used = fracimp_append(buf, size, used, text_label);",
-             f"    sprintf(number, \"%g\", {r});",
-             "    used = fracimp_append(buf, size, used, number);",
-             "    fracimp_append(buf, size, used, text_tail);", "    return buf;", "}", ""]
-    size = sum(len(t.encode()) for t in pieces.values()) + 32 * (n + 2) + 2 * n + 1
-    return "\n".join(lines), size
+    entry.update(num=mark, den=mark, rate_ratio=mark, T=mark, scale=mark)
+    text = json.dumps([entry])
+    quoted = json.dumps(mark)
+    parts = text.replace(quoted, quoted[1:-1]).split(quoted[1:-1])  # around num, den, rate_ratio, T, scale, L, r
+    if len(parts) != 8:
+        raise ValueError(f"cannot split the text of the filter {text!r}")
+    file_consts += [_c_text(f"text_{i}", part) for i, part in enumerate(parts)]
+    at = {n: i for i, (n, _) in enumerate(dynamic.layout)}
+    if at.get("I_r_b") != 0 or at.get("I_r_scale") != 1:
+        raise ValueError("the text expects the weights and the scale first in the memory")
+    same = " && ".join(f"{resolve('{p:%s}' % n)} == {c_double(getattr(core, n))}"
+                       for n in ("r", "f_low", "T_in", "rate_ratio") if n in param_index)
+    head = "const char *fracimp_text(const ModelData *d, const VarInfo *v, char *buf, size_t size) {"
+    body = [head, *(f"    {line}" for line in prelude), "    char number[32];", "    size_t used = 0;",
+            "    int64_t i;",
+            f"    if (!d->prepared || ({same})) return v->text;",
+            "    used = fracimp_append(buf, size, used, text_0);",
+            "    used = fracimp_append(buf, size, used, \"[\");",
+            "    for (i = 0; i <= gl_L; i++) {",
+            "        fracimp_repr(d->dyn[i], number);",
+            "        if (i) used = fracimp_append(buf, size, used, \", \");",
+            "        used = fracimp_append(buf, size, used, number);", "    }",
+            "    used = fracimp_append(buf, size, used, \"]\");",
+            "    used = fracimp_append(buf, size, used, text_1);",
+            "    used = fracimp_append(buf, size, used, \"[1.0\");",
+            "    for (i = 0; i < gl_m * gl_L; i++) used = fracimp_append(buf, size, used, \", 0.0\");",
+            "    used = fracimp_append(buf, size, used, \"]\");",
+            "    used = fracimp_append(buf, size, used, text_2);",
+            "    sprintf(number, \"%ld\", (long)gl_m);",
+            "    used = fracimp_append(buf, size, used, number);",
+            "    used = fracimp_append(buf, size, used, text_3);",
+            f"    fracimp_repr({resolve('{v:T_in}')}, number);",
+            "    used = fracimp_append(buf, size, used, number);",
+            "    used = fracimp_append(buf, size, used, text_4);",
+            "    fracimp_repr(d->dyn[gl_L + 1], number);",
+            "    used = fracimp_append(buf, size, used, number);",
+            "    used = fracimp_append(buf, size, used, text_5);",
+            "    sprintf(number, \"%ld\", (long)gl_L);",
+            "    used = fracimp_append(buf, size, used, number);",
+            "    used = fracimp_append(buf, size, used, text_6);",
+            f"    sprintf(number, \"%g\", {resolve('{p:r}')});",
+            "    used = fracimp_append(buf, size, used, number);",
+            "    fracimp_append(buf, size, used, text_7);", "    return buf;", "}", "",
+            "size_t fracimp_text_size(const ModelData *d) {", *(f"    {line}" for line in prelude),
+            "    return TEXT_SIZE + (size_t)((gl_L + 1) * 34 + gl_m * gl_L * 5);", "}", ""]
+    return "\n".join(body), sum(len(part.encode()) for part in parts) + 5 * 32 + 8
 
 
 def _core(name, params):
@@ -346,13 +434,14 @@ def _core(name, params):
     return slave, slave.core(**params)
 
 
-def _state_layout(core, capacity=None):
+def _state_layout(core, capacity=None, skip=()):
     """Offsets of a core's state keys in ``d->fs`` (floats) and ``d->is`` (counters; ``k`` first); a key
-    in ``capacity`` (key -> length) takes that many elements (its largest length at any settable value)."""
+    in ``capacity`` (key -> length) takes that many elements (its largest length at any settable value);
+    the keys in ``skip`` lie elsewhere (``d->dyn``)."""
     capacity = capacity or {}
     ints = [key for key in core.state if key in getattr(core, "INTEGER_STATE", ())]
     ints.sort(key=lambda key: key != "k")
-    floats = [key for key in core.state if key not in ints and key not in ("u", "y")]
+    floats = [key for key in core.state if key not in ints and key not in ("u", "y") and key not in skip]
     offsets, nf, ni = {}, 0, 0
     for key in ints:
         offsets[key] = f"d->is + {ni}"
@@ -375,14 +464,36 @@ def generate_sources(name, params=None, fmi_version=2, clocks=False):
     multirate = is_multirate(slave.core)
     variables = core_variables(slave.core)
     values = {p.name: getattr(core, p.name) for p in slave.core.PARAMETERS}
-    program = core.program() if not multirate else core.tick_program()
     tunable = tunable_parameters(name, core, clocks and multirate)
     param_index = {n: i for i, n in enumerate(tunable)}
     sized = {key: spec for key, spec in MODELS[name].sized(core).items() if spec[0] in param_index}
-    offsets, nf, ni = _state_layout(core, {key: capacity for key, (_, capacity, _) in sized.items()})
+    dynamic = spec.dynamic(core)
+    shaped = _core(name, {**params, **dynamic.shape})[1] if dynamic is not None and dynamic.shape else core
+    program = core.program() if not multirate else shaped.tick_program()
+    dyn_names = {n for n, _ in dynamic.layout} if dynamic is not None else set()
+    offsets, nf, ni = _state_layout(core, {key: capacity for key, (_, capacity, _) in sized.items()},
+                                    {key for alias, (key, _, _) in program.states.items() if alias in dyn_names})
     # {v:NAME}: the parameter where it is settable, else the build's value
     settable = lambda text: re.sub(r"\{v:(\w+)\}", lambda m: "{%s:%s}" % ("p" if m.group(1) in param_index else "c",
                                                                           m.group(1)), text)
+
+    def resolve(text):  # {v:..}, {c:..}, {p:..} as C
+        text = re.sub(r"\{c:(\w+)\}", lambda m: c_double(getattr(core, m.group(1))), settable(text))
+        return re.sub(r"\{p:(\w+)\}", lambda m: f"d->params[{param_index[m.group(1)]}]", text)
+
+    # the memory the parameters size (Model.dynamic): where each name lies, its bindings and lengths
+    prelude, dyn_at, dyn_bound, dyn_lengths, dyn_total = [], {}, {}, {}, "0"
+    if dynamic is not None:
+        prelude = [f"const int64_t {n} = {resolve(expr)};" for n, expr in dynamic.locals]
+        for n, length in dynamic.layout:
+            dyn_at[n] = f"d->dyn + {dyn_total}"
+            if n in program.states:
+                dyn_lengths[n] = f"({length})"
+            elif isinstance(program.consts[n], (list, tuple)):
+                dyn_bound[n] = ("const double *const", dyn_at[n])
+            else:
+                dyn_bound[n] = f"d->dyn[{dyn_total}]"
+            dyn_total = f"({length})" if dyn_total == "0" else f"{dyn_total} + ({length})"
     derived_index, n_derived, groups = _derived_layout(spec, core, program, param_index, settable)
     calls, file_consts = [], []
     for g, start, baked, call, used_params in groups:
@@ -395,10 +506,17 @@ def generate_sources(name, params=None, fmi_version=2, clocks=False):
 
     checks = []  # in the order given (the core's order), before the coefficients
     for cond, message in spec.checks(core):
-        cond = re.sub(r"\{c:(\w+)\}", lambda m: c_double(getattr(core, m.group(1))), settable(cond))
-        cond = re.sub(r"\{p:(\w+)\}", lambda m: f"d->params[{param_index[m.group(1)]}]", cond)
+        cond = resolve(cond)
         checks += [f"if ({cond}) {{", f"    snprintf(msg, size, \"%s\", {_c_string(message)});", "    return 1;", "}"]
     calls = checks + calls
+    if dynamic is not None:  # after the checks: the coefficients in the memory (sized before this)
+        call = re.sub(r"\{at:(\w+)\}", lambda m: dyn_at[m.group(1)], resolve(dynamic.prepare))
+        calls += ["{", *(f"    {line}" for line in prelude), *(f"    (void){n};" for n, _ in dynamic.locals),
+                  f"    {call};", "}"]
+        size_function = ["size_t fracimp_dynamic_size(const ModelData *d) {", *(f"    {line}" for line in prelude),
+                         f"    return (size_t)({dyn_total});", "}"]
+    else:
+        size_function = ["size_t fracimp_dynamic_size(const ModelData *d) {", "    (void)d;", "    return 0;", "}"]
 
     rows = []
     counts = {"input": 0, "output": 0}
@@ -433,14 +551,15 @@ def generate_sources(name, params=None, fmi_version=2, clocks=False):
                     f"{'NULL' if text is None else text if kind == 'K_CALCULATED' else _c_string(text)}, "
                     f"{f'choices_{v.name}' if kind == 'K_PARAM' and v.type == 'String' else 'NULL'}}},")
 
-    states = {alias: offsets[key] for alias, (key, _, _) in program.states.items()}
+    states = {alias: dyn_at[alias] if alias in dyn_at else offsets[key] for alias, (key, _, _) in program.states.items()}
     if multirate:
         if any(any(x != 0 for x in values_) for values_ in core.state.values()):
             raise ValueError(f"{name}: the initial core state is not all zeros; the standalone reset assumes it")
         signature = "void fracimp_tick(ModelData *d, int sample, const double *u, double *y)"
         reset = ["void fracimp_reset_state(ModelData *d) {", "    memset(d->fs, 0, sizeof d->fs);",
                  "    memset(d->is, 0, sizeof d->is);", "    memset(d->held, 0, sizeof d->held);",
-                 "    memset(d->outputs, 0, sizeof d->outputs);", "}"]
+                 "    memset(d->outputs, 0, sizeof d->outputs);",
+                 "    if (d->n_dyn) memset(d->dyn, 0, d->n_dyn * sizeof d->dyn[0]);", "}"]
     else:
         signature = "void fracimp_step(ModelData *d, double h, const double *u, double *y)"
         rp = core.reset_program()
@@ -448,37 +567,37 @@ def generate_sources(name, params=None, fmi_version=2, clocks=False):
                             {c: f"d->params[{param_index[c]}]" for c in rp.consts}, "y"),
                  "void fracimp_reset_state(ModelData *d) {", "    reset_program(d, d->outputs);", "}"]
     lengths = {alias: sized[key][2] for alias, (key, _, _) in program.states.items()
-               if key in sized and sized[key][2] is not None}
-    varied = spec.variants(core)
-    if varied is None or varied[0] not in param_index:
-        runtime = _bindings(program, param_index, derived_index, file_consts)
+               if key in sized and sized[key][2] is not None} | dyn_lengths
+    varied = spec.variants(core, tuple(param_index))
+    if varied is None:
+        runtime = _bindings(program, param_index, derived_index, file_consts, bound=dyn_bound)
         if not multirate:
             runtime.update({a: f"u[{i}]" for i, a in enumerate(program.args[1:])})
-        step = c_function(program, signature, states, runtime, "y", lengths)
-    else:  # one tick per value of a parameter that shapes it (each from the core built with that value)
-        pname, choices, _ = varied
+        step = c_function(program, signature, states, runtime, "y", lengths, prelude)
+    else:  # one tick per value of the parameters that shape it (each from the core built with those values)
+        overrides, which = varied
         step, cases = "", []
-        for value in choices:
-            _, core_v = _core(name, {**params, pname: value})
+        for tag, override in enumerate(overrides):
+            _, core_v = _core(name, {**params, **override})
             program_v = core_v.tick_program()
             index_v, size_v, _ = _derived_layout(spec, core_v, program_v, param_index, settable)
             n_derived = max(n_derived, size_v)
-            tag = str(choices.index(value))
             step += c_function(program_v, f"static {signature.replace('fracimp_tick', f'tick_{tag}')}", states,
-                               _bindings(program_v, param_index, index_v, file_consts, f"_{tag}"), "y", lengths)
+                               _bindings(program_v, param_index, index_v, file_consts, f"_{tag}", dyn_bound), "y",
+                               lengths, prelude)
             step += "\n"
-            cases += [f"    {'default' if value == choices[-1] else f'case {tag}'}:",
+            cases += [f"    {'default' if tag == len(overrides) - 1 else f'case {tag}'}:",
                       f"        tick_{tag}(d, sample, u, y);", "        break;"]
-        index = varied[2].replace("{p}", f"d->params[{param_index[pname]}]")
-        step += "\n".join([f"{signature} {{", f"    switch ({index}) {{", *cases, "    }", "}", ""])
-    text_function, text_size = _text_function(core, param_index, derived_index, file_consts)
+        which = re.sub(r"\{p:(\w+)\}", lambda m: f"d->params[{param_index[m.group(1)]}]", which)
+        step += "\n".join([f"{signature} {{", f"    switch ({which}) {{", *cases, "    }", "}", ""])
+    text_function, text_size = _text_function(core, param_index, file_consts, (dynamic, prelude, resolve))
     lines = [
         f"/* {name}: generated by fracimp-fmu from the core's tick description; do not edit. */",
         "#include <math.h>", "#include <stdio.h>", "#include <string.h>", '#include "fracimp_model.h"',
         '#include "blocks.h"', '#include "maths.h"', "",
         *file_consts, "",
         "const VarInfo fracimp_variables[] = {", *rows, "};",
-        f"const size_t fracimp_n_variables = {len(rows)};", "", *reset, "",
+        f"const size_t fracimp_n_variables = {len(rows)};", "", *size_function, "", *reset, "",
     ]
     lines += ["int fracimp_prepare(ModelData *d, char *msg, size_t size) {", "    (void)msg;", "    (void)size;",
               *("    " + c for c in calls), "    return 0;", "}", "", step]
@@ -510,7 +629,10 @@ def generate_sources(name, params=None, fmi_version=2, clocks=False):
         if clocks and multirate:
             config.append(f"#define INPUT_PERIOD {c_double(core.T_in)}")
     model_c += "\n" + text_function
-    config += [f"#define TEXT_SIZE {text_size}", "#endif"]
+    config.append(f"#define TEXT_SIZE {text_size}")
+    if dynamic is not None:
+        config.append(f"#define DYNAMIC_WHAT {_c_string(dynamic.what)}")
+    config.append("#endif")
     return ({"model.c": model_c, "model_config.h": "\n".join(config) + "\n", **c_maths()}, slave, core, values)
 
 
