@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from fracimp_fmu.fractional import differentiator, integrator, lowpass
-from fracimp_fmu.fractional import fastfit
+from fracimp_fmu.fractional import fastfit, fit
 from fracimp_fmu.fractional.fit import FitProblem, fit_multirate
 
 
@@ -82,11 +82,10 @@ def test_the_fast_fit_is_as_good_as_the_full_gspo(target, band, options):
 
 
 def test_without_a_near_warm_start_the_route_is_gspo():
-    p = FitProblem(integrator(0.5), (1.0, 50.0), order=1, rate_ratio=3, T=1e-3)
-    assert fastfit.warm_starts(p) == []
-    res = fastfit.fit_fast(integrator(0.5), (1.0, 50.0), order=1, rate_ratio=3, T=1e-3, progress=False)
-    assert res.method == "gspo" and res.filter.is_stable()
+    assert fastfit.warm_starts(FitProblem(integrator(0.5), (1.0, 50.0), order=1, rate_ratio=9, T=1e-3)) == []
     assert fastfit.warm_starts(FitProblem(differentiator(0.5), (1.0, 50.0), order=1)) == []
+    res = fastfit.fit_fast(differentiator(0.5), (1.0, 50.0), order=1, rate_ratio=2, T=1e-3, progress=False)
+    assert res.method == "gspo" and res.filter.is_stable()
     assert fastfit.warm_starts(FitProblem(lowpass(0.5, 0.5), (1.0, 100.0), order=3, hold_aware=True)) == []
     near = fastfit.warm_starts(FitProblem(lowpass(0.5, 0.02), (1.0, 100.0), order=3, hold_aware=True))
     assert near and near[0][1]["tau_norm"] == 10.0  # tau_q / T_in = 20: continued from the mapped 10
@@ -96,7 +95,8 @@ def test_without_a_near_warm_start_the_route_is_gspo():
 # `python bench/fit.py --references tests/data/fit_references.json`: the independent truth here.
 REFERENCES = json.loads((Path(__file__).parent / "data" / "fit_references.json").read_text())["problems"]
 SERVED = ["r0.8 1-100 n3 m3", "r0.37 2-80 n3 m3",  # the map's m = 3 family (r = 1.33: 1.32x, see bench/fit.py)
-          "r0.8 1-100 n3 m4", "r0.6 1-100 n3 m4", "r0.8 1-100 n2 m4", "q0.5 tau10ms 1-100 n3 m4"]  # padded m = 2
+          "r0.8 1-100 n3 m4", "r0.6 1-100 n3 m4", "r0.8 1-100 n2 m4", "q0.5 tau10ms 1-100 n3 m4",  # m = 2, mapped
+          "r0.8 1-100 n2 m3", "r1.3 1-100 n2 m5", "r0.8 1-100 n1 m8"]
 
 
 def _reference(name):
@@ -114,10 +114,32 @@ def test_off_the_first_families_the_fast_fit_is_as_good_as_the_stored_full_gspo(
     assert res.errors.J <= 1.05 * REFERENCES[name]["J"], (res.errors.J, REFERENCES[name]["J"])
 
 
-@pytest.mark.parametrize("name", ["r0.8 1-100 n2 m3", "r1.3 1-100 n2 m5", "r0.8 1-100 n4 m2", "r0.8 1-100 n3 m2 T5ms"])
+@pytest.mark.parametrize("name", ["r0.8 1-100 n4 m2", "r0.8 1-100 n3 m2 T5ms"])
 def test_where_no_family_serves_a_problem_no_warm_start_is_offered(name):
-    """A rate ratio neither mapped nor padded from m = 2 (padded, m = 3, n = 2 reached 13x GSPO's J), order 4
-    in the FMUs' objective, T_in far from 1 ms (the T_in = 5 ms problem's top edge, in f T, is 5x the map's:
-    continued, it reached 15.8x GSPO's J): route "gspo"."""
+    """Order 4 in the FMUs' objective, T_in far from 1 ms (the T_in = 5 ms problem's top edge, in f T, is 5x
+    the map's: continued, it reached 15.8x GSPO's J), a rate ratio above 8: route "gspo"."""
     target, band, options = _reference(name)
     assert fastfit.warm_starts(FitProblem(target, band, **options)) == []
+    assert fastfit.warm_starts(FitProblem(target, band, **{**options, "rate_ratio": 16})) == []
+
+
+@pytest.mark.parametrize("m", [2, 3, 5, 8])
+def test_moving_a_filter_to_another_rate_ratio_keeps_its_continuous_time_poles(m):
+    T = 1e-3
+    p2 = FitProblem(integrator(0.8), (1.0, 100.0), order=2, rate_ratio=2, T=T, hold_aware=True,
+                    max_out_of_band_db=3.0)
+    theta2 = np.asarray(REFERENCES["r0.8 1-100 n2 m4"]["theta"])[:2]  # a numerator; the poles below
+    poles = np.array([0.99, 0.95 * np.exp(0.4j), 0.95 * np.exp(-0.4j), -0.7])
+    k = fit.reflection_from_poly(np.poly(poles / (1 - p2.pole_margin)).real)
+    pm = FitProblem(integrator(0.8), (1.0, 100.0), order=2, rate_ratio=m, T=T)
+    moved = pm.filter(fastfit.map_rate(p2, np.concatenate([theta2, k]), m))
+    s = np.log(poles[:3].astype(complex)) * 2 / T  # the continuous-time poles of the three not at -0.7
+    want = np.concatenate([np.exp(s * T / m), [-0.7 ** (2 / m)], np.zeros(2 * (m - 2))])
+    got = moved.poles()
+    assert got.size == want.size
+    for w in want:  # each wanted pole is there (the zeros at 0 of a multiple root: to its m-th root of 1e-16)
+        assert np.min(np.abs(got - w)) < (1e-6 if w != 0 else 1e-16 ** (1 / (2 * (m - 2)))), (w, got)
+    np.testing.assert_allclose(moved.num / moved.num[0], np.concatenate([[1.0], theta2]), rtol=1e-12)
+    near_one = pm.filter(fastfit.map_rate(p2, np.concatenate([theta2, fit.reflection_from_poly(
+        np.poly(np.array([0.9989, 0.5, 0.3, 0.1]) / (1 - p2.pole_margin)).real)]), m))
+    assert np.max(np.abs(near_one.poles())) <= 1 - p2.pole_margin  # 0.9989^(2/m) beyond the margin: put on it

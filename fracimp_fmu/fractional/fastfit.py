@@ -10,8 +10,9 @@ problems a controller meets are close to one already solved, so :func:`fit_fast`
    steps, each polished by :func:`lm_polish` (Levenberg–Marquardt on :meth:`FitProblem.residuals`, numpy
    only, in the free space of the stability-by-construction parametrisation, so every iterate keeps its
    poles inside the margin circle);
-3. keeps the best. At a rate ratio in :data:`RATE_PAD` without a family of its own the warm starts come
-   from the rate ratio 2 family, padded (:func:`_follow`). When no family is near (another rate ratio, a
+3. keeps the best. At a rate ratio in :data:`RATE_MAP` (3 to 8) without a family of its own the warm
+   starts come from the rate ratio 2 family: followed there, their poles moved to the rate ratio asked for
+   (:func:`map_rate`), then polished at it. When no family is near (another rate ratio, a
    band more than :data:`NEAR_BAND` times from every mapped one or a top edge more than :data:`NEAR_TOP`
    times above it, an order not in the map) there is no warm start worth following and it runs GSPO with
    the budget of :func:`~.fit.fit_multirate`, then the same polish (route ``"gspo"``); so it does when
@@ -38,7 +39,7 @@ from .gspo import gspo_minimize
 from .metrics import K_DEFAULT
 from .targets import integrator, lowpass
 
-__all__ = ["MAP_PATH", "bfgs_polish", "fit_fast", "lm_polish", "warm_starts"]
+__all__ = ["MAP_PATH", "bfgs_polish", "fit_fast", "lm_polish", "map_rate", "warm_starts"]
 
 MAP_PATH = Path(__file__).with_name("data") / "warm_starts.json"
 # Continuation: steps of at most this much in r, and this factor on a band edge.
@@ -54,12 +55,13 @@ _FIRST_POLISH = 30  # LM iterations for every warm start followed, before the be
 # mapped J of 0.3, where GSPO finds 7.4): then the GSPO route runs.
 POOR = 2.0
 # At these rate ratios a problem without a mapped family at its own is started from the rate ratio 2 family,
-# its denominator padded with zero reflection coefficients (the m = 2 filter, then polished at m), from the
-# PAD_STARTS nearest points (and no POOR rule: J at m = 2 says nothing of J at m). Measured in the FMUs'
-# objective on 1-100 Hz, J to GSPO's: m = 4, s^-0.8 n = 3 1.01x (the two nearest points alone: 1.07x),
-# s^-0.6 n = 3 1.00x, s^-0.8 n = 2 1.00x, in 1-3 s (GSPO: 40-115 s), the DOB's Q part 0.66x; but m = 3,
-# n = 2: 13x, m = 5, n = 2: 1.25x (and padded from the m = 3 family, m = 4: 1.23x).
-RATE_PAD, PAD_STARTS = (4,), 4
+# its poles moved to the rate ratio (map_rate, then polished at m), from the MAP_STARTS nearest points (and no
+# POOR rule: J at m = 2 says nothing of J at m). Measured in the FMUs' objective, s^-0.8 on 1-100 Hz, J to
+# GSPO's: m = 3, n = 1, 2 1.00x; m = 4, n = 2, 3 1.00x; m = 5, n = 1, 2 1.00x, 1.008x; m = 8, n = 1 1.00x
+# (26.6 s GSPO, 2.9 s here). The zero padding of the reflection coefficients (the m = 2 poles kept where they
+# were) reached 13x at m = 3, n = 2 and 1.25x at m = 5, n = 2. At m = 16 a polish alone takes 6-24 s, at 64
+# minutes: GSPO's route, which never ends there either.
+RATE_MAP, MAP_STARTS = (3, 4, 5, 6, 7, 8), 4
 _map = None
 
 
@@ -218,15 +220,15 @@ def warm_starts(problem, count=2):
     ``band_norm``, ``tau_norm`` and ``rate_ratio``; the distance counts continuation steps: ``|dx| / 0.05``
     plus the band and ``tau`` distances (:func:`_distance`) over ``log 1.5``. Families whose band edges or
     ``tau`` are more than :data:`NEAR_BAND` times off are not near. ``count`` points per family. Where the
-    map has no family at the problem's rate ratio and it is in :data:`RATE_PAD`, the points come from the
-    rate ratio 2 family (:func:`_follow` pads them).
+    map has no family at the problem's rate ratio and it is in :data:`RATE_MAP`, the points come from the
+    rate ratio 2 family (:func:`_follow` maps them, :func:`map_rate`).
     """
     t = problem.target
     if t.kind not in ("integrator", "lowpass"):
         return []
     key = _family_key(t.kind, problem.n, problem.m, problem.hold_aware, problem.max_out_of_band_db)
     families = _load_map().get(key, [])
-    if not families and problem.m in RATE_PAD:  # padded from rate ratio 2 (see _follow)
+    if not families and problem.m in RATE_MAP:  # mapped from rate ratio 2 (see _follow)
         families = _load_map().get(key[:2] + (2,) + key[3:], [])
     found = []
     for fam in families:
@@ -238,6 +240,38 @@ def warm_starts(problem, count=2):
             found.append((dist, {**p, "band_norm": tuple(fam["band_norm"]), "tau_norm": fam["tau_norm"],
                                  "rate_ratio": fam["rate_ratio"]}))
     return sorted(found, key=lambda item: item[0])
+
+
+def map_rate(problem, theta, m):
+    """The point ``theta`` of ``problem`` (rate ratio ``m0``) moved to rate ratio ``m``: the same poles.
+
+    A fast-rate pole ``p`` (a root of the denominator in ``z^(1/m0)``) is ``exp(s T / m0)`` of a
+    continuous-time pole ``s``; at ``T / m`` the same ``s`` is ``p^(m0 / m)`` (principal branch). A real
+    negative pole (a resonance at the fast Nyquist) stays one, ``-|p|^(m0 / m)``; the other ``(m - m0) n``
+    poles sit at 0 and the slow-rate numerator is kept. Poles moved beyond the margin circle (a pole near 1 moves
+    towards 1) are put on it. Returns ``theta`` of the problem at ``m`` (its reflection coefficients).
+    """
+    n, m0 = problem.n, problem.m
+    rho = 1.0 - problem.pole_margin
+    poles = np.roots(problem._denominator(np.asarray(theta, dtype=float)[None, n:])[0])
+    negative = (np.abs(poles.imag) < 1e-12) & (poles.real < 0)
+    moved = np.where(negative, -np.abs(poles) ** (m0 / m), poles.astype(complex) ** (m0 / m))
+    radius = np.maximum(np.abs(moved) / rho, 1e-300)
+    moved = np.where(radius > 1.0 - 1e-9, moved / radius * (1.0 - 1e-9), moved) / rho
+    a = np.poly(np.concatenate([moved, np.zeros((m - m0) * n)])).real
+    return np.concatenate([np.asarray(theta, dtype=float)[:n], _reflection_near_the_circle(a)])
+
+
+def _reflection_near_the_circle(a):
+    """Reflection coefficients of the monic ``a`` whose roots lie inside the unit circle, some within 1e-9 of
+    it: :func:`~.fit.reflection_from_poly`'s step-down in extended precision, each ``|k|`` kept below 1
+    (in double, rounding puts such a root on the circle and the step-down fails)."""
+    a = np.asarray(a, dtype=np.longdouble)
+    k = np.zeros(a.size - 1, dtype=np.longdouble)
+    for i in range(a.size - 1, 0, -1):
+        k[i - 1] = np.clip(a[i], -1.0 + 1e-12, 1.0 - 1e-12)
+        a = (a[:i] - k[i - 1] * a[i::-1][:i]) / (1.0 - k[i - 1] ** 2)
+    return k.astype(float)
 
 
 def _follow(problem, point, nfev, window=(10, 1e-4), max_iter=200):
@@ -263,8 +297,8 @@ def _follow(problem, point, nfev, window=(10, 1e-4), max_iter=200):
         step = FitProblem(_target(t.kind, x, tau_w, problem.T), band, **options)
         theta, _, n = lm_polish(step, theta, max_iter=15, ftol=1e-6)
         nfev += n
-    if m0 != problem.m:  # the denominator's extra (m - m0) n reflection coefficients start at 0
-        theta = np.concatenate([theta, np.zeros(problem.n * (problem.m - m0))])
+    if m0 != problem.m:  # the same poles at the rate ratio asked for
+        theta = map_rate(FitProblem(problem.target, problem.band, **options), theta, problem.m)
     theta, J, n = lm_polish(problem, theta, window=window, max_iter=max_iter)
     return theta, J, nfev + n
 
@@ -280,16 +314,17 @@ def fit_fast(target, band, *, order=1, rate_ratio=2, T=1e-3, seed=0, hold_aware=
     Returns
     -------
     FitResult
-        ``method`` is ``"warm-start"`` (continued from the map and polished) or ``"gspo"`` (no near warm
-        start: GSPO, then polished).
+        ``method`` is ``"warm-start"`` (continued from the map and polished; at a rate ratio of 3 to 8
+        without a family of its own, from the rate ratio 2 family with its poles moved, :func:`map_rate`) or
+        ``"gspo"`` (no near warm start: GSPO, then polished).
     """
     started = time.perf_counter()
     problem = FitProblem(target, band, order=order, rate_ratio=rate_ratio, T=T, hold_aware=hold_aware, K=K,
                          pole_margin=pole_margin, max_out_of_band_db=max_out_of_band_db)
     near = warm_starts(problem)[:starts]
-    padded = bool(near) and near[0][1]["rate_ratio"] != problem.m
-    if padded:
-        near = warm_starts(problem, count=PAD_STARTS)[:PAD_STARTS]
+    mapped = bool(near) and near[0][1]["rate_ratio"] != problem.m
+    if mapped:
+        near = warm_starts(problem, count=MAP_STARTS)[:MAP_STARTS]
     label = f"fit {target.label()} n={problem.n} on {problem.band[0]:g}-{problem.band[1]:g} Hz"
     best, nfev = None, 0
 
@@ -299,17 +334,17 @@ def fit_fast(target, band, *, order=1, rate_ratio=2, T=1e-3, seed=0, hold_aware=
         return theta, J, nfev + n + n2
 
     with Progress(label, len(near) or None, unit="warm starts", enabled=progress) as shown:
-        for _, point in near:  # each followed and polished a little; the best polished to the end (padded:
+        for _, point in near:  # each followed and polished a little; the best polished to the end (mapped:
             theta, J, nfev = _follow(problem, point, nfev, max_iter=_FIRST_POLISH)  # each, which picks better)
-            if padded:
+            if mapped:
                 theta, J, nfev = finish(theta, nfev)
             if best is None or J < best[1]:
                 best = (theta, J)
             shown.advance(note=f"J = {best[1]:.6g}")
-    if best is not None and not padded:
+    if best is not None and not mapped:
         theta, J, nfev = finish(best[0], nfev)
         best = (theta, J)
-    if best is not None and (padded or best[1] <= POOR * max(point["J"] for _, point in near)):
+    if best is not None and (mapped or best[1] <= POOR * max(point["J"] for _, point in near)):
         return fit_result(problem, best[0], method="warm-start", seed=seed, nfev=nfev, started=started,
                           J_search=best[1])
     return _gspo_route(problem, seed, started, progress, best)
