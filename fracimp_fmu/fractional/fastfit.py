@@ -55,12 +55,14 @@ _FIRST_POLISH = 30  # LM iterations for every warm start followed, before the be
 # mapped J of 0.3, where GSPO finds 7.4): then the GSPO route runs.
 POOR = 2.0
 # At these rate ratios a problem without a mapped family at its own is started from the rate ratio 2 family,
-# its poles moved to the rate ratio (map_rate, then polished at m), from the MAP_STARTS nearest points (and no
-# POOR rule: J at m = 2 says nothing of J at m). Measured in the FMUs' objective, s^-0.8 on 1-100 Hz, J to
-# GSPO's: m = 3, n = 1, 2 1.00x; m = 4, n = 2, 3 1.00x; m = 5, n = 1, 2 1.00x, 1.008x; m = 8, n = 1 1.00x
-# (26.6 s GSPO, 2.9 s here). The zero padding of the reflection coefficients (the m = 2 poles kept where they
-# were) reached 13x at m = 3, n = 2 and 1.25x at m = 5, n = 2. At m = 16 a polish alone takes 6-24 s, at 64
-# minutes: GSPO's route, which never ends there either.
+# its poles moved to the rate ratio (map_rate, its negative real poles kept and flipped), from the MAP_STARTS
+# nearest points, each polished at m to the end (and no POOR rule: J at m = 2 says nothing of J at m).
+# Measured in the FMUs' objective on 1-100 Hz, J to GSPO's (s^-0.8 unless said): m = 3, n = 1, 2 1.00x;
+# m = 4, n = 2 1.00x, n = 3 1.01x, s^-0.6 n = 3 1.00x, the DOB's Q part 0.62x; m = 5, n = 1 1.00x, s^-1.3
+# n = 2 1.024x; m = 6, n = 2 1.002x; m = 8, n = 1, 2 1.00x (GSPO: 27 s, 403 s; here 4 s, 24 s on a loaded
+# machine). The zero padding of the reflection coefficients (the m = 2 poles kept where they were) reached 13x
+# at m = 3, n = 2 and 1.25x at m = 5, n = 2. At m = 16 a polish alone takes 6-24 s, at m = 64 minutes: GSPO's
+# route, which never ends there either.
 RATE_MAP, MAP_STARTS = (3, 4, 5, 6, 7, 8), 4
 _map = None
 
@@ -242,20 +244,23 @@ def warm_starts(problem, count=2):
     return sorted(found, key=lambda item: item[0])
 
 
-def map_rate(problem, theta, m):
+def map_rate(problem, theta, m, flip=False):
     """The point ``theta`` of ``problem`` (rate ratio ``m0``) moved to rate ratio ``m``: the same poles.
 
     A fast-rate pole ``p`` (a root of the denominator in ``z^(1/m0)``) is ``exp(s T / m0)`` of a
     continuous-time pole ``s``; at ``T / m`` the same ``s`` is ``p^(m0 / m)`` (principal branch). A real
-    negative pole (a resonance at the fast Nyquist) stays one, ``-|p|^(m0 / m)``; the other ``(m - m0) n``
-    poles sit at 0 and the slow-rate numerator is kept. Poles moved beyond the margin circle (a pole near 1 moves
+    negative pole (a resonance at the fast Nyquist) stays one, ``-|p|^(m0 / m)``, or with ``flip`` becomes
+    ``+|p|^(m0 / m)`` (measured, s^-0.8 on 1-100 Hz, polished at m: at m = 4 only kept, n = 2 1.00x GSPO's J,
+    flipped 1.26x; at m = 6 only flipped, n = 2 1.00x, kept 2.0x); the other ``(m - m0) n`` poles sit at 0
+    and the slow-rate numerator is kept. Poles moved beyond the margin circle (a pole near 1 moves
     towards 1) are put on it. Returns ``theta`` of the problem at ``m`` (its reflection coefficients).
     """
     n, m0 = problem.n, problem.m
     rho = 1.0 - problem.pole_margin
     poles = np.roots(problem._denominator(np.asarray(theta, dtype=float)[None, n:])[0])
     negative = (np.abs(poles.imag) < 1e-12) & (poles.real < 0)
-    moved = np.where(negative, -np.abs(poles) ** (m0 / m), poles.astype(complex) ** (m0 / m))
+    moved = np.where(negative, (1.0 if flip else -1.0) * np.abs(poles) ** (m0 / m),
+                     poles.astype(complex) ** (m0 / m))
     radius = np.maximum(np.abs(moved) / rho, 1e-300)
     moved = np.where(radius > 1.0 - 1e-9, moved / radius * (1.0 - 1e-9), moved) / rho
     a = np.poly(np.concatenate([moved, np.zeros((m - m0) * n)])).real
@@ -274,9 +279,9 @@ def _reflection_near_the_circle(a):
     return k.astype(float)
 
 
-def _follow(problem, point, nfev, window=(10, 1e-4), max_iter=200):
+def _follow(problem, point, nfev, window=(10, 1e-4), max_iter=200, flip=False):
     """Continue a mapped solution to ``problem``; returns ``(theta, J, nfev)`` (``window``, ``max_iter``: of
-    the last polish, see :func:`lm_polish`)."""
+    the last polish, see :func:`lm_polish`; ``flip``: of :func:`map_rate`, from another rate ratio)."""
     t = problem.target
     x0, (b_lo, b_hi), tau0 = point["x"], point["band_norm"], point.get("tau_norm")
     lo, hi = problem.band[0] * problem.T, problem.band[1] * problem.T
@@ -298,7 +303,7 @@ def _follow(problem, point, nfev, window=(10, 1e-4), max_iter=200):
         theta, _, n = lm_polish(step, theta, max_iter=15, ftol=1e-6)
         nfev += n
     if m0 != problem.m:  # the same poles at the rate ratio asked for
-        theta = map_rate(FitProblem(problem.target, problem.band, **options), theta, problem.m)
+        theta = map_rate(FitProblem(problem.target, problem.band, **options), theta, problem.m, flip)
     theta, J, n = lm_polish(problem, theta, window=window, max_iter=max_iter)
     return theta, J, nfev + n
 
@@ -333,17 +338,20 @@ def fit_fast(target, band, *, order=1, rate_ratio=2, T=1e-3, seed=0, hold_aware=
         theta, J, n2 = bfgs_polish(problem, theta)
         return theta, J, nfev + n + n2
 
+    followed = []
     with Progress(label, len(near) or None, unit="warm starts", enabled=progress) as shown:
-        for _, point in near:  # each followed and polished a little; the best polished to the end (mapped:
-            theta, J, nfev = _follow(problem, point, nfev, max_iter=_FIRST_POLISH)  # each, which picks better)
-            if mapped:
-                theta, J, nfev = finish(theta, nfev)
-            if best is None or J < best[1]:
-                best = (theta, J)
-            shown.advance(note=f"J = {best[1]:.6g}")
-    if best is not None and not mapped:
-        theta, J, nfev = finish(best[0], nfev)
-        best = (theta, J)
+        for _, point in near:  # each followed and polished a little (mapped: both ways, where they differ)
+            for flip in (False, True) if mapped else (False,):
+                theta, J, nfev = _follow(problem, point, nfev, max_iter=_FIRST_POLISH, flip=flip)
+                if not any(np.array_equal(theta, other) for _, other in followed):
+                    followed.append((J, theta))
+            shown.advance(note=f"J = {min(J for J, _ in followed):.6g}")
+    # The best polished to the end; mapped, every one (after the short polish J at m still ranks them wrongly:
+    # measured, m = 4, n = 3: 18.57 there led to 1.57, 7.34 to 3.52)
+    for _, theta in sorted(followed, key=lambda c: c[0])[: None if mapped else 1]:
+        theta, J, nfev = finish(theta, nfev)
+        if best is None or J < best[1]:
+            best = (theta, J)
     if best is not None and (mapped or best[1] <= POOR * max(point["J"] for _, point in near)):
         return fit_result(problem, best[0], method="warm-start", seed=seed, nfev=nfev, started=started,
                           J_search=best[1])
