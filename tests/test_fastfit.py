@@ -114,10 +114,11 @@ def test_off_the_first_families_the_fast_fit_is_as_good_as_the_stored_full_gspo(
     assert res.errors.J <= 1.05 * REFERENCES[name]["J"], (res.errors.J, REFERENCES[name]["J"])
 
 
-@pytest.mark.parametrize("name", ["r0.8 1-100 n4 m2", "r0.8 1-100 n3 m2 T5ms"])
+@pytest.mark.parametrize("name", ["r0.8 1-100 n4 m2", "r0.8 1-100 n3 m2 T5ms", "r0.8 1-100 n3 m5"])
 def test_where_no_family_serves_a_problem_no_warm_start_is_offered(name):
     """Order 4 in the FMUs' objective, T_in far from 1 ms (the T_in = 5 ms problem's top edge, in f T, is 5x
-    the map's: continued, it reached 15.8x GSPO's J), a rate ratio above 8: route "gspo"."""
+    the map's: continued, it reached 15.8x GSPO's J), order 3 at rate ratio 5 (mapped from m = 2: 1.74x), a
+    rate ratio above 8: route "gspo"."""
     target, band, options = _reference(name)
     assert fastfit.warm_starts(FitProblem(target, band, **options)) == []
     assert fastfit.warm_starts(FitProblem(target, band, **{**options, "rate_ratio": 16})) == []

@@ -10,8 +10,8 @@ problems a controller meets are close to one already solved, so :func:`fit_fast`
    steps, each polished by :func:`lm_polish` (Levenberg–Marquardt on :meth:`FitProblem.residuals`, numpy
    only, in the free space of the stability-by-construction parametrisation, so every iterate keeps its
    poles inside the margin circle);
-3. keeps the best. At a rate ratio in :data:`RATE_MAP` (3 to 8) without a family of its own the warm
-   starts come from the rate ratio 2 family: followed there, their poles moved to the rate ratio asked for
+3. keeps the best. At a rate ratio and order in :data:`RATE_MAP` (3 to 8; order 1 to 2, at 4 also 3)
+   without a family of its own the warm starts come from the rate ratio 2 family: followed there, their poles moved to the rate ratio asked for
    (:func:`map_rate`), then polished at it. When no family is near (another rate ratio, a
    band more than :data:`NEAR_BAND` times from every mapped one or a top edge more than :data:`NEAR_TOP`
    times above it, an order not in the map) there is no warm start worth following and it runs GSPO with
@@ -61,9 +61,10 @@ POOR = 2.0
 # m = 4, n = 2 1.00x, n = 3 1.01x, s^-0.6 n = 3 1.00x, the DOB's Q part 0.62x; m = 5, n = 1 1.00x, s^-1.3
 # n = 2 1.024x; m = 6, n = 2 1.002x; m = 8, n = 1, 2 1.00x (GSPO: 27 s, 403 s; here 4 s, 24 s on a loaded
 # machine). The zero padding of the reflection coefficients (the m = 2 poles kept where they were) reached 13x
-# at m = 3, n = 2 and 1.25x at m = 5, n = 2. At m = 16 a polish alone takes 6-24 s, at m = 64 minutes: GSPO's
-# route, which never ends there either.
-RATE_MAP, MAP_STARTS = (3, 4, 5, 6, 7, 8), 4
+# at m = 3, n = 2 and 1.25x at m = 5, n = 2. But m = 5, n = 3: 1.74x (GSPO: J = 2.56 in 303 s; from the m = 3
+# family, mapped: 2.1x), so order 3 is mapped at m = 4 only (m = 3 has its family). At m = 16 a polish alone
+# takes 6-24 s, at m = 64 minutes: GSPO's route, which never ends there either. {rate ratio: highest order}
+RATE_MAP, MAP_STARTS = {3: 2, 4: 3, 5: 2, 6: 2, 7: 2, 8: 2}, 4
 _map = None
 
 
@@ -222,15 +223,15 @@ def warm_starts(problem, count=2):
     ``band_norm``, ``tau_norm`` and ``rate_ratio``; the distance counts continuation steps: ``|dx| / 0.05``
     plus the band and ``tau`` distances (:func:`_distance`) over ``log 1.5``. Families whose band edges or
     ``tau`` are more than :data:`NEAR_BAND` times off are not near. ``count`` points per family. Where the
-    map has no family at the problem's rate ratio and it is in :data:`RATE_MAP`, the points come from the
-    rate ratio 2 family (:func:`_follow` maps them, :func:`map_rate`).
+    map has no family at the problem's rate ratio and its rate ratio and order are in :data:`RATE_MAP`, the
+    points come from the rate ratio 2 family (:func:`_follow` maps them, :func:`map_rate`).
     """
     t = problem.target
     if t.kind not in ("integrator", "lowpass"):
         return []
     key = _family_key(t.kind, problem.n, problem.m, problem.hold_aware, problem.max_out_of_band_db)
     families = _load_map().get(key, [])
-    if not families and problem.m in RATE_MAP:  # mapped from rate ratio 2 (see _follow)
+    if not families and problem.n <= RATE_MAP.get(problem.m, 0):  # mapped from rate ratio 2 (see _follow)
         families = _load_map().get(key[:2] + (2,) + key[3:], [])
     found = []
     for fam in families:
@@ -320,7 +321,8 @@ def fit_fast(target, band, *, order=1, rate_ratio=2, T=1e-3, seed=0, hold_aware=
     -------
     FitResult
         ``method`` is ``"warm-start"`` (continued from the map and polished; at a rate ratio of 3 to 8
-        without a family of its own, from the rate ratio 2 family with its poles moved, :func:`map_rate`) or
+        without a family of its own, orders 1-2 (at 4: 1-3, :data:`RATE_MAP`), from the rate ratio 2 family
+        with its poles moved, :func:`map_rate`) or
         ``"gspo"`` (no near warm start: GSPO, then polished).
     """
     started = time.perf_counter()
