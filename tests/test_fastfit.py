@@ -96,7 +96,8 @@ def test_without_a_near_warm_start_the_route_is_gspo():
 REFERENCES = json.loads((Path(__file__).parent / "data" / "fit_references.json").read_text())["problems"]
 SERVED = ["r0.8 1-100 n3 m3", "r0.37 2-80 n3 m3",  # the map's m = 3 family (r = 1.33: 1.32x, see bench/fit.py)
           "r0.8 1-100 n3 m4", "r0.6 1-100 n3 m4", "r0.8 1-100 n2 m4", "q0.5 tau10ms 1-100 n3 m4",  # m = 2, mapped
-          "r0.8 1-100 n2 m3", "r1.3 1-100 n2 m5", "r0.8 1-100 n2 m6", "r0.8 1-100 n1 m8"]  # m = 6: flipped
+          "r0.8 1-100 n2 m3", "r1.3 1-100 n2 m5", "r0.8 1-100 n2 m6",  # m = 6: its negative pole flipped
+          "r0.8 1-100 n1 m7", "r0.8 1-100 n1 m8"]
 
 
 def _reference(name):

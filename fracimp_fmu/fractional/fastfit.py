@@ -11,11 +11,11 @@ problems a controller meets are close to one already solved, so :func:`fit_fast`
    only, in the free space of the stability-by-construction parametrisation, so every iterate keeps its
    poles inside the margin circle);
 3. keeps the best. At a rate ratio and order in :data:`RATE_MAP` (3 to 8; order 1 to 2, at 4 also 3)
-   without a family of its own the warm starts come from the rate ratio 2 family: followed there, their poles moved to the rate ratio asked for
-   (:func:`map_rate`), then polished at it. When no family is near (another rate ratio, a
-   band more than :data:`NEAR_BAND` times from every mapped one or a top edge more than :data:`NEAR_TOP`
-   times above it, an order not in the map) there is no warm start worth following and it runs GSPO with
-   the budget of :func:`~.fit.fit_multirate`, then the same polish (route ``"gspo"``); so it does when
+   without a family of its own the warm starts come from the rate ratio 2 family: followed there, their
+   poles moved to the rate ratio asked for (:func:`map_rate`), then polished at it. When no family is near
+   (another rate ratio or order, a band more than :data:`NEAR_BAND` times from every mapped one or a top
+   edge more than :data:`NEAR_TOP` times above it) there is no warm start worth following and it runs GSPO
+   with the budget of :func:`~.fit.fit_multirate`, then the same polish (route ``"gspo"``); so it does when
    the best warm start is poor (its J above :data:`POOR` times the mapped ones it came from).
 
 ``FitResult.method`` says which route was taken (``"warm-start"`` or ``"gspo"``). Everything here needs
