@@ -20,6 +20,7 @@ with ``eventModeUsed = false`` and steps as an FMI 2.0 FMU does.
 """
 
 import ctypes
+import functools
 import math
 import zipfile
 from ctypes import POINTER, c_bool, c_char_p, c_double, c_float, c_int, c_uint, c_void_p
@@ -64,6 +65,7 @@ class TransferError(RunError):
     variable that receives it."""
 
 
+@functools.cache  # integer_of runs at every integer set of every step: the range once per C type
 def _integer_range(ctype):
     bits = 8 * ctypes.sizeof(ctype)
     return (-(1 << (bits - 1)), (1 << (bits - 1)) - 1) if ctype(-1).value < 0 else (0, (1 << bits) - 1)
