@@ -94,10 +94,10 @@ def test_without_a_near_warm_start_the_route_is_gspo():
 # Full GSPO fits of problems beyond the m = 2 map's first families, made once (slow) by
 # `python bench/fit.py --references tests/data/fit_references.json`: the independent truth here.
 REFERENCES = json.loads((Path(__file__).parent / "data" / "fit_references.json").read_text())["problems"]
-SERVED = ["r0.8 1-100 n3 m3", "r0.37 2-80 n3 m3",  # the map's m = 3 family (r = 1.33: 1.32x, see bench/fit.py)
-          "r0.8 1-100 n3 m4", "r0.6 1-100 n3 m4", "r0.8 1-100 n2 m4", "q0.5 tau10ms 1-100 n3 m4",  # m = 2, mapped
-          "r0.8 1-100 n2 m3", "r1.3 1-100 n2 m5", "r0.8 1-100 n2 m6",  # m = 6: its negative pole flipped
-          "r0.8 1-100 n1 m7", "r0.8 1-100 n1 m8"]
+SERVED = ["r0.8 1-100 n3 m3", "r0.37 2-80 n3 m3",  # the map's families at m = 3 to 8 (r = 1.33, m = 3: 1.32x)
+          "r0.8 1-100 n3 m4", "r0.6 1-100 n3 m4", "r0.8 1-100 n2 m4", "r0.8 1-100 n2 m3", "r1.3 1-100 n2 m5",
+          "r0.8 1-100 n2 m6", "r0.8 1-100 n1 m7", "r0.8 1-100 n1 m8", "r0.8 1-100 n3 m5", "r0.8 1-100 n3 m6",
+          "r0.5 1-100 n3 m6", "r0.8 1-100 n3 m7", "r0.8 1-100 n3 m8"]
 
 
 def _reference(name):
@@ -115,33 +115,48 @@ def test_off_the_first_families_the_fast_fit_is_as_good_as_the_stored_full_gspo(
     assert res.errors.J <= 1.05 * REFERENCES[name]["J"], (res.errors.J, REFERENCES[name]["J"])
 
 
-@pytest.mark.parametrize("name", ["r0.8 1-100 n4 m2", "r0.8 1-100 n3 m2 T5ms", "r0.8 1-100 n3 m5"])
-def test_where_no_family_serves_a_problem_no_warm_start_is_offered(name):
-    """Order 4 in the FMUs' objective, T_in far from 1 ms (the T_in = 5 ms problem's top edge, in f T, is 5x
-    the map's: continued, it reached 15.8x GSPO's J), order 3 at rate ratio 5 (mapped from m = 2: 1.74x), a
-    rate ratio above 8: route "gspo"."""
+@pytest.fixture
+def rate_ratio_2_only(monkeypatch):
+    """The map without its families at other rate ratios, as for a rate ratio beyond the map."""
+    monkeypatch.setattr(fastfit, "_map", {k: v for k, v in fastfit._load_map().items() if k[2] == 2})
+
+
+@pytest.mark.parametrize("name", ["r0.8 1-100 n3 m5", "r0.8 1-100 n2 m8", "q0.5 tau10ms 1-100 n3 m4"])
+def test_from_rate_ratio_2_the_neighbour_route_is_as_good_as_the_stored_full_gspo(name, rate_ratio_2_only):
+    """Measured: 0.998x, 1.001x and (the DOB's Q part) ...x GSPO's J, in 1-11 s against GSPO's 300, 400, 7 s."""
     target, band, options = _reference(name)
     assert fastfit.warm_starts(FitProblem(target, band, **options)) == []
+    res = fastfit.fit_fast(target, band, **options)
+    assert res.method == "neighbour" and res.filter.is_stable()
+    assert res.errors.J <= 1.05 * REFERENCES[name]["J"], (res.errors.J, REFERENCES[name]["J"])
+
+
+def test_a_higher_order_starts_from_the_lower_one_and_is_no_worse():
+    """Order 4 at rate ratio 3: no family; the order-3 family's filter with a cancelled pole-zero pair, polished
+    (its J can only go down from the order-3 filter's: the start has that J exactly)."""
+    options = dict(rate_ratio=3, T=1e-3, hold_aware=True, max_out_of_band_db=3.0)
+    n3 = fastfit.fit_fast(integrator(0.8), (1.0, 100.0), order=3, **options)
+    n4 = fastfit.fit_fast(integrator(0.8), (1.0, 100.0), order=4, **options)
+    assert (n3.method, n4.method) == ("warm-start", "neighbour")
+    assert n4.filter.order == 4 and n4.filter.is_stable() and n4.errors.J <= n3.errors.J * (1 + 1e-6)
+
+
+@pytest.mark.parametrize("name", ["r0.8 1-100 n4 m2", "r0.8 1-100 n3 m2 T5ms"])
+def test_where_no_family_serves_a_problem_no_warm_start_is_offered(name):
+    """Order 4 in the FMUs' objective at rate ratio 2 (a raised order 3 reached 2.9x GSPO's J there), T_in far
+    from 1 ms (the T_in = 5 ms problem's top edge, in f T, is 5x the map's: continued, it reached 15.8x GSPO's
+    J): route "gspo"; at a rate ratio beyond the map none either, but a neighbour at rate ratio 2."""
+    target, band, options = _reference(name)
+    problem = FitProblem(target, band, **options)
+    assert fastfit.warm_starts(problem) == [] and fastfit.neighbour(problem) is None
     assert fastfit.warm_starts(FitProblem(target, band, **{**options, "rate_ratio": 16})) == []
 
 
-@pytest.mark.parametrize("m", [2, 3, 5, 8])
-def test_moving_a_filter_to_another_rate_ratio_keeps_its_continuous_time_poles(m):
-    T = 1e-3
-    p2 = FitProblem(integrator(0.8), (1.0, 100.0), order=2, rate_ratio=2, T=T, hold_aware=True,
-                    max_out_of_band_db=3.0)
-    theta2 = np.asarray(REFERENCES["r0.8 1-100 n2 m4"]["theta"])[:2]  # a numerator; the poles below
-    poles = np.array([0.99, 0.95 * np.exp(0.4j), 0.95 * np.exp(-0.4j), -0.7])
-    k = fit.reflection_from_poly(np.poly(poles / (1 - p2.pole_margin)).real)
-    pm = FitProblem(integrator(0.8), (1.0, 100.0), order=2, rate_ratio=m, T=T)
-    moved = pm.filter(fastfit.map_rate(p2, np.concatenate([theta2, k]), m))
-    s = np.log(poles[:3].astype(complex)) * 2 / T  # the continuous-time poles of the three not at -0.7
-    want = np.concatenate([np.exp(s * T / m), [-0.7 ** (2 / m)], np.zeros(2 * (m - 2))])
-    got = moved.poles()
-    assert got.size == want.size
-    for w in want:  # each wanted pole is there (the zeros at 0 of a multiple root: to its m-th root of 1e-16)
-        assert np.min(np.abs(got - w)) < (1e-6 if w != 0 else 1e-16 ** (1 / (2 * (m - 2)))), (w, got)
-    np.testing.assert_allclose(moved.num / moved.num[0], np.concatenate([[1.0], theta2]), rtol=1e-12)
-    near_one = pm.filter(fastfit.map_rate(p2, np.concatenate([theta2, fit.reflection_from_poly(
-        np.poly(np.array([0.9989, 0.5, 0.3, 0.1]) / (1 - p2.pole_margin)).real)]), m))
-    assert np.max(np.abs(near_one.poles())) <= 1 - p2.pole_margin  # 0.9989^(2/m) beyond the margin: put on it
+def test_beyond_the_map_a_rate_ratio_starts_from_rate_ratio_2():
+    problem = FitProblem(integrator(0.8), (1.0, 100.0), order=1, rate_ratio=12, T=1e-3, hold_aware=True,
+                         max_out_of_band_db=3.0)
+    m0, n0, point = fastfit.neighbour(problem)
+    assert (m0, n0, point["x"]) == (2, 1, 0.8)
+    res = fastfit.fit_fast(integrator(0.8), (1.0, 100.0), order=1, rate_ratio=12, T=1e-3, hold_aware=True,
+                           max_out_of_band_db=3.0)
+    assert res.method == "neighbour" and res.filter.is_stable() and res.filter.rate_ratio == 12

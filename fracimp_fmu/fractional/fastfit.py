@@ -10,15 +10,17 @@ problems a controller meets are close to one already solved, so :func:`fit_fast`
    steps, each polished by :func:`lm_polish` (Levenberg–Marquardt on :meth:`FitProblem.residuals`, numpy
    only, in the free space of the stability-by-construction parametrisation, so every iterate keeps its
    poles inside the margin circle);
-3. keeps the best. At a rate ratio and order in :data:`RATE_MAP` (3 to 8; order 1 to 2, at 4 also 3)
-   without a family of its own the warm starts come from the rate ratio 2 family: followed there, their
-   poles moved to the rate ratio asked for (:func:`map_rate`), then polished at it. When no family is near
-   (another rate ratio or order, a band more than :data:`NEAR_BAND` times from every mapped one or a top
-   edge more than :data:`NEAR_TOP` times above it) there is no warm start worth following and it runs GSPO
-   with the budget of :func:`~.fit.fit_multirate`, then the same polish (route ``"gspo"``); so it does when
-   the best warm start is poor (its J above :data:`POOR` times the mapped ones it came from).
+3. keeps the best, unless it is poor (its J above :data:`POOR` times the mapped ones it came from): then it
+   runs GSPO with the budget of :func:`~.fit.fit_multirate`, then the same polish (route ``"gspo"``).
 
-``FitResult.method`` says which route was taken (``"warm-start"`` or ``"gspo"``). Everything here needs
+Where no family of the problem's rate ratio and order is near, the problem's nearest solved neighbour
+(:func:`neighbour`: a lower order at its rate ratio, or rate ratio 2) is followed to its target and band,
+then moved to its rate ratio and raised to its order by the starts of :mod:`.starts`, each polished
+(route ``"neighbour"``). Only where nothing is near (another target kind, a band more than
+:data:`NEAR_BAND` times from every mapped one or a top edge more than :data:`NEAR_TOP` times above it)
+does it run GSPO.
+
+``FitResult.method`` says which route was taken. Everything here needs
 numpy only: an FMU fits with it where scipy is not installed, and every host gets the same filter for the
 same problem. Either route ends with :func:`bfgs_polish` (numpy), which goes on where LM stalls.
 ``python -m fracimp_fmu.fractional.fastfit`` regenerates the map (slow: full GSPO fits, then continuation
@@ -37,9 +39,10 @@ from ..progress import Progress
 from .fit import GSPO_DEFAULTS, POLE_MARGIN_DEFAULT, FitProblem, fit_result
 from .gspo import gspo_minimize
 from .metrics import K_DEFAULT
+from .starts import order_starts, rate_starts
 from .targets import integrator, lowpass
 
-__all__ = ["MAP_PATH", "bfgs_polish", "fit_fast", "lm_polish", "map_rate", "warm_starts"]
+__all__ = ["MAP_PATH", "bfgs_polish", "fit_fast", "lm_polish", "neighbour", "warm_starts"]
 
 MAP_PATH = Path(__file__).with_name("data") / "warm_starts.json"
 # Continuation: steps of at most this much in r, and this factor on a band edge.
@@ -54,21 +57,10 @@ _FIRST_POLISH = 30  # LM iterations for every warm start followed, before the be
 # came from (measured: continued across a band change, s^-1.33 on 0.5-150 Hz, n = 3, reached 15.8 from
 # mapped J of 0.3, where GSPO finds 7.4): then the GSPO route runs.
 POOR = 2.0
-# At these rate ratios a problem without a mapped family at its own is started from the rate ratio 2 family,
-# its poles moved to the rate ratio (map_rate, its negative real poles kept and flipped), from the MAP_STARTS
-# nearest points, each polished at m to the end (and no POOR rule: J at m = 2 says nothing of J at m).
-# Measured in the FMUs' objective on 1-100 Hz, J to GSPO's (s^-0.8 unless said): m = 3, n = 1, 2 1.00x;
-# m = 4, n = 2 1.00x, n = 3 1.01x, s^-0.6 n = 3 1.00x, the DOB's Q part 0.62x; m = 5, n = 1 1.00x, s^-1.3
-# n = 2 1.024x; m = 6, n = 2 1.002x; m = 8, n = 1, 2 1.00x (GSPO: 27 s, 403 s; here 4 s, 24 s on a loaded
-# machine). The zero padding of the reflection coefficients (the m = 2 poles kept where they were) reached 13x
-# at m = 3, n = 2 and 1.25x at m = 5, n = 2. But m = 5, n = 3: 1.74x (GSPO: J = 2.56 in 303 s; from the m = 3
-# family, mapped: 2.1x), so order 3 is mapped at m = 4 only (m = 3 has its family). At m = 16 a polish alone
-# takes 6-24 s, at m = 64 minutes: GSPO's route, which never ends there either. {rate ratio: highest order}
-RATE_MAP, MAP_STARTS = {3: 2, 4: 3, 5: 2, 6: 2, 7: 2, 8: 2}, 4
 _map = None
 
 
-def lm_polish(problem, theta, *, max_iter=200, ftol=1e-12, window=(10, 1e-4), h=1e-7):
+def lm_polish(problem, theta, *, max_iter=200, ftol=1e-12, window=(10, 1e-4), h=1e-7, newton=True):
     """Levenberg–Marquardt on ``problem.residuals`` from ``theta``; returns ``(theta, J, nfev)``.
 
     Works in the free space (``u = arctanh k``), so every iterate is stable by construction. The Jacobian
@@ -77,7 +69,8 @@ def lm_polish(problem, theta, *, max_iter=200, ftol=1e-12, window=(10, 1e-4), h=
     ``ftol J``, when the last ``window[0]`` iterations together improved it by less than ``window[1] J``
     (measured: with an out-of-band limit the optimum often sits on the kink of the penalty, where LM
     crawls, 0.6 % in 190 iterations; ``None``: never), or when no damping improves it. Never returns a
-    worse point than ``theta``.
+    worse point than ``theta``. With ``newton`` the Jacobian's batch finds its poles from the centre's
+    (:meth:`~.fit.FitProblem.pole_angles`: one eigenvalue problem per iteration instead of ``D + 1``).
     """
     theta = np.asarray(theta, dtype=float)
     J0 = float(problem(theta[None, :])[0])
@@ -92,7 +85,8 @@ def lm_polish(problem, theta, *, max_iter=200, ftol=1e-12, window=(10, 1e-4), h=
     with np.errstate(all="ignore"):
         for _ in range(max_iter):
             step = h * np.maximum(1.0, np.abs(phi))
-            R = problem.residuals(problem.from_free(phi + np.diag(step)))
+            batch = problem.from_free(phi + np.diag(step))
+            R = problem.residuals(batch, _near(problem, batch, phi) if newton else None)
             nfev += D
             jac = (R - res) / step[:, None]  # (D, n_residuals)
             if not np.all(np.isfinite(jac)):
@@ -124,7 +118,7 @@ def lm_polish(problem, theta, *, max_iter=200, ftol=1e-12, window=(10, 1e-4), h=
     return (problem.from_free(phi), J, nfev) if J < J0 else (theta, J0, nfev)
 
 
-def bfgs_polish(problem, theta, *, max_iter=500, gtol=1e-9, h=1e-7):
+def bfgs_polish(problem, theta, *, max_iter=500, gtol=1e-9, h=1e-7, newton=True):
     """BFGS on ``problem`` from ``theta`` in the free space, numpy only; returns ``(theta, J, nfev)``.
 
     Where LM stalls, BFGS goes on (measured: s^-0.37 on 2-80 Hz, n = 3, the FMUs' objective: LM stopped at
@@ -134,15 +128,20 @@ def bfgs_polish(problem, theta, *, max_iter=500, gtol=1e-9, h=1e-7):
     valleys here are steep and narrow); the inverse Hessian starts as the identity and is not rescaled
     (measured: rescaled by the first step's curvature it shrank every later step to nothing). Stops when
     the gradient is below ``gtol``, no step decreases ``J``, or after ``max_iter`` iterations. Never
-    returns a worse point than ``theta``.
+    returns a worse point than ``theta``. With ``newton`` the gradient's batch finds its poles from the
+    centre's (as in :func:`lm_polish`).
     """
     theta = np.asarray(theta, dtype=float)
     J0 = float(problem(theta[None, :])[0])
     phi = problem.to_free(theta)
     D = phi.size
     eye, ts = h * np.eye(D), 2.0 ** np.arange(10, -50, -1)
+    def value_and_gradient(phi):
+        batch = problem.from_free(np.vstack([phi, phi + eye, phi - eye]))
+        return problem(batch, _near(problem, batch, phi) if newton else None)
+
     with np.errstate(all="ignore"):
-        f = problem(problem.from_free(np.vstack([phi, phi + eye, phi - eye])))
+        f = value_and_gradient(phi)
         nfev = f.size
         if not np.all(np.isfinite(f)):
             return theta, J0, nfev
@@ -153,14 +152,22 @@ def bfgs_polish(problem, theta, *, max_iter=500, gtol=1e-9, h=1e-7):
             d = -H @ g
             if not g @ d < 0:
                 H, d = np.eye(D), -g
-            Jt = problem(problem.from_free(phi + ts[:, None] * d))
+            trials = problem.from_free(phi + ts[:, None] * d)
+            Jt = problem(trials, _near(problem, trials, phi) if newton else None)
             nfev += ts.size
             Jt = np.where(np.isfinite(Jt), Jt, np.inf)
             best = int(np.argmin(Jt))
+            # Newton's poles hold for the short steps; the best step is checked with its own poles, and
+            # where that differs the line search is done again with them
+            if newton and problem.f_out.size and not abs(problem(trials[best : best + 1])[0] - Jt[best]) <= 1e-6 * J:
+                Jt = problem(trials)
+                nfev += ts.size
+                Jt = np.where(np.isfinite(Jt), Jt, np.inf)
+                best = int(np.argmin(Jt))
             if not Jt[best] < J:
                 break
             step = ts[best] * d
-            f = problem(problem.from_free(np.vstack([phi + step, phi + step + eye, phi + step - eye])))
+            f = value_and_gradient(phi + step)
             nfev += f.size
             if not np.all(np.isfinite(f)):
                 break
@@ -174,6 +181,14 @@ def bfgs_polish(problem, theta, *, max_iter=500, gtol=1e-9, h=1e-7):
     out = problem.from_free(phi)
     J = float(problem(out[None, :])[0])  # alone: a row's J in a batch differs in the last digits
     return (out, J, nfev + 1) if J < J0 else (theta, J0, nfev + 1)
+
+
+def _near(problem, batch, phi):
+    """Pole angles of a finite-difference ``batch`` around the free point ``phi`` (see
+    :meth:`~.fit.FitProblem.pole_angles`), or None where ``J`` needs none."""
+    if not problem.f_out.size:
+        return None
+    return problem.pole_angles(batch, problem.poles(problem.from_free(phi[None, :]))[0])
 
 
 # -- the map of solved problems --------------------------------------------------------------------------
@@ -216,23 +231,20 @@ def _distance(problem, fam):
             0.0 if tau is None else abs(math.log(tau / fam["tau_norm"])))
 
 
-def warm_starts(problem, count=2):
+def warm_starts(problem, count=2, *, rate_ratio=None, order=None):
     """The nearest mapped solutions for ``problem``: a list of ``(distance, point)``, nearest first.
 
     ``point`` is a map entry (``x`` = the target's order, ``theta``, ``J``) with its family's
-    ``band_norm``, ``tau_norm`` and ``rate_ratio``; the distance counts continuation steps: ``|dx| / 0.05``
-    plus the band and ``tau`` distances (:func:`_distance`) over ``log 1.5``. Families whose band edges or
-    ``tau`` are more than :data:`NEAR_BAND` times off are not near. ``count`` points per family. Where the
-    map has no family at the problem's rate ratio and its rate ratio and order are in :data:`RATE_MAP`, the
-    points come from the rate ratio 2 family (:func:`_follow` maps them, :func:`map_rate`).
+    ``band_norm``, ``tau_norm``, ``rate_ratio`` and ``order``; the distance counts continuation steps:
+    ``|dx| / 0.05`` plus the band and ``tau`` distances (:func:`_distance`) over ``log 1.5``. Families whose
+    band edges or ``tau`` are more than :data:`NEAR_BAND` times off are not near. ``count`` points per
+    family. ``rate_ratio``, ``order``: of the families looked at (default: the problem's own).
     """
     t = problem.target
     if t.kind not in ("integrator", "lowpass"):
         return []
-    key = _family_key(t.kind, problem.n, problem.m, problem.hold_aware, problem.max_out_of_band_db)
-    families = _load_map().get(key, [])
-    if not families and problem.n <= RATE_MAP.get(problem.m, 0):  # mapped from rate ratio 2 (see _follow)
-        families = _load_map().get(key[:2] + (2,) + key[3:], [])
+    m, n = problem.m if rate_ratio is None else rate_ratio, problem.n if order is None else order
+    families = _load_map().get(_family_key(t.kind, n, m, problem.hold_aware, problem.max_out_of_band_db), [])
     found = []
     for fam in families:
         d_band, d_tau = _distance(problem, fam)
@@ -241,48 +253,32 @@ def warm_starts(problem, count=2):
         for p in sorted(fam["points"], key=lambda p: abs(p["x"] - t.order))[:count]:
             dist = abs(p["x"] - t.order) / _R_STEP + (d_band + d_tau) / math.log(_BAND_STEP)
             found.append((dist, {**p, "band_norm": tuple(fam["band_norm"]), "tau_norm": fam["tau_norm"],
-                                 "rate_ratio": fam["rate_ratio"]}))
+                                 "rate_ratio": fam["rate_ratio"], "order": fam["order"]}))
     return sorted(found, key=lambda item: item[0])
 
 
-def map_rate(problem, theta, m, flip=False):
-    """The point ``theta`` of ``problem`` (rate ratio ``m0``) moved to rate ratio ``m``: the same poles.
-
-    A fast-rate pole ``p`` (a root of the denominator in ``z^(1/m0)``) is ``exp(s T / m0)`` of a
-    continuous-time pole ``s``; at ``T / m`` the same ``s`` is ``p^(m0 / m)`` (principal branch). A real
-    negative pole (a resonance at the fast Nyquist) stays one, ``-|p|^(m0 / m)``, or with ``flip`` becomes
-    ``+|p|^(m0 / m)`` (measured, s^-0.8 on 1-100 Hz, polished at m: at m = 4 only kept, n = 2 1.00x GSPO's J,
-    flipped 1.26x; at m = 6 only flipped, n = 2 1.00x, kept 2.0x); the other ``(m - m0) n`` poles sit at 0
-    and the slow-rate numerator is kept. Poles moved beyond the margin circle (a pole near 1 moves
-    towards 1) are put on it. Returns ``theta`` of the problem at ``m`` (its reflection coefficients).
+def neighbour(problem):
+    """Where no family of ``problem``'s own is near, the nearest solved neighbour: ``(rate ratio, order,
+    point)`` of the nearest point of the first near family among those at rate ratio 2 and the problem's
+    order, at the problem's rate ratio and a lower order (highest first), at rate ratio 2 and a lower order
+    (not at rate ratio 2 itself); or None.
+    (A change of rate ratio, :func:`~.starts.rate_starts`, lands nearer the optimum than a change of order.)
     """
-    n, m0 = problem.n, problem.m
-    rho = 1.0 - problem.pole_margin
-    poles = np.roots(problem._denominator(np.asarray(theta, dtype=float)[None, n:])[0])
-    negative = (np.abs(poles.imag) < 1e-12) & (poles.real < 0)
-    moved = np.where(negative, (1.0 if flip else -1.0) * np.abs(poles) ** (m0 / m),
-                     poles.astype(complex) ** (m0 / m))
-    radius = np.maximum(np.abs(moved) / rho, 1e-300)
-    moved = np.where(radius > 1.0 - 1e-9, moved / radius * (1.0 - 1e-9), moved) / rho
-    a = np.poly(np.concatenate([moved, np.zeros((m - m0) * n)])).real
-    return np.concatenate([np.asarray(theta, dtype=float)[:n], _reflection_near_the_circle(a)])
+    tried = [(2, problem.n)] if problem.m != 2 else []
+    if problem.m != 2:  # at m = 2 GSPO finds better than a raised order: s^-0.8, order 3 to 4, 2.9x its J
+        tried += [(problem.m, n0) for n0 in range(problem.n - 1, 0, -1)]
+        tried += [(2, n0) for n0 in range(problem.n - 1, 0, -1)]
+    for m0, n0 in tried:
+        near = warm_starts(problem, 1, rate_ratio=m0, order=n0)
+        if near:
+            return m0, n0, near[0][1]
+    return None
 
 
-def _reflection_near_the_circle(a):
-    """Reflection coefficients of the monic ``a`` whose roots lie inside the unit circle, some within 1e-9 of
-    it: :func:`~.fit.reflection_from_poly`'s step-down in extended precision, each ``|k|`` kept below 1
-    (in double, rounding puts such a root on the circle and the step-down fails)."""
-    a = np.asarray(a, dtype=np.longdouble)
-    k = np.zeros(a.size - 1, dtype=np.longdouble)
-    for i in range(a.size - 1, 0, -1):
-        k[i - 1] = np.clip(a[i], -1.0 + 1e-12, 1.0 - 1e-12)
-        a = (a[:i] - k[i - 1] * a[i::-1][:i]) / (1.0 - k[i - 1] ** 2)
-    return k.astype(float)
-
-
-def _follow(problem, point, nfev, window=(10, 1e-4), max_iter=200, flip=False):
-    """Continue a mapped solution to ``problem``; returns ``(theta, J, nfev)`` (``window``, ``max_iter``: of
-    the last polish, see :func:`lm_polish`; ``flip``: of :func:`map_rate`, from another rate ratio)."""
+def _follow(problem, point, nfev, window=(10, 1e-4), max_iter=200):
+    """Continue a mapped solution to ``problem``'s target and band, at the point's rate ratio and order;
+    returns ``(theta, J, nfev)`` of that problem (``window``, ``max_iter``: of the last polish, see
+    :func:`lm_polish`)."""
     t = problem.target
     x0, (b_lo, b_hi), tau0 = point["x"], point["band_norm"], point.get("tau_norm")
     lo, hi = problem.band[0] * problem.T, problem.band[1] * problem.T
@@ -290,10 +286,10 @@ def _follow(problem, point, nfev, window=(10, 1e-4), max_iter=200, flip=False):
     d_band, d_tau = _distance(problem, point)
     steps = max(1, math.ceil(max(abs(t.order - x0) / _R_STEP, max(d_band, d_tau) / math.log(_BAND_STEP))))
     theta = np.asarray(point["theta"], dtype=float)
-    m0 = point.get("rate_ratio", problem.m)
-    options = dict(order=problem.n, rate_ratio=m0, T=problem.T, hold_aware=problem.hold_aware,
-                   K=problem.K, pole_margin=problem.pole_margin, max_out_of_band_db=problem.max_out_of_band_db)
-    for i in range(1, steps + (m0 != problem.m)):  # from another rate ratio: the problem itself at m0 too
+    options = dict(order=point.get("order", problem.n), rate_ratio=point.get("rate_ratio", problem.m), T=problem.T,
+                   hold_aware=problem.hold_aware, K=problem.K, pole_margin=problem.pole_margin,
+                   max_out_of_band_db=problem.max_out_of_band_db)
+    for i in range(1, steps):
         w = i / steps
         x = x0 + w * (t.order - x0)
         band = (b_lo ** (1 - w) * lo ** w / problem.T, b_hi ** (1 - w) * hi ** w / problem.T)
@@ -303,10 +299,30 @@ def _follow(problem, point, nfev, window=(10, 1e-4), max_iter=200, flip=False):
         step = FitProblem(_target(t.kind, x, tau_w, problem.T), band, **options)
         theta, _, n = lm_polish(step, theta, max_iter=15, ftol=1e-6)
         nfev += n
-    if m0 != problem.m:  # the same poles at the rate ratio asked for
-        theta = map_rate(FitProblem(problem.target, problem.band, **options), theta, problem.m, flip)
-    theta, J, n = lm_polish(problem, theta, window=window, max_iter=max_iter)
+    same = (options["order"], options["rate_ratio"]) == (problem.n, problem.m)
+    theta, J, n = lm_polish(problem if same else FitProblem(t, problem.band, **options), theta, window=window,
+                            max_iter=max_iter)
     return theta, J, nfev + n
+
+
+def _finish(problem, theta):
+    """LM to the end, then BFGS; returns ``(theta, J, nfev)``."""
+    theta, _, n = lm_polish(problem, theta)
+    theta, J, n2 = bfgs_polish(problem, theta)
+    return theta, J, n + n2
+
+
+def _best_of(problem, starts, shown):
+    """Every start polished to the end (after a short polish J ranks them wrongly: measured, m = 4, n = 3:
+    18.57 there led to 1.57, 7.34 to 3.52); returns the best ``(theta, J)`` and the evaluations."""
+    best, nfev = None, 0
+    for theta in starts:
+        theta, J, n = _finish(problem, theta)
+        nfev += n
+        if best is None or J < best[1]:
+            best = (theta, J)
+        shown.advance(note=f"J = {best[1]:.6g}")
+    return best, nfev
 
 
 def fit_fast(target, band, *, order=1, rate_ratio=2, T=1e-3, seed=0, hold_aware=False, K=K_DEFAULT,
@@ -320,44 +336,53 @@ def fit_fast(target, band, *, order=1, rate_ratio=2, T=1e-3, seed=0, hold_aware=
     Returns
     -------
     FitResult
-        ``method`` is ``"warm-start"`` (continued from the map and polished; at a rate ratio of 3 to 8
-        without a family of its own, orders 1-2 (at 4: 1-3, :data:`RATE_MAP`), from the rate ratio 2 family
-        with its poles moved, :func:`map_rate`) or
-        ``"gspo"`` (no near warm start: GSPO, then polished).
+        ``method`` is ``"warm-start"`` (continued from the map's family at the problem's rate ratio and
+        order, and polished), ``"neighbour"`` (no such family near: from the nearest solved neighbour at
+        another rate ratio or a lower order, :func:`neighbour`, through the starts of :mod:`.starts`) or
+        ``"gspo"`` (nothing near: GSPO, then polished).
     """
     started = time.perf_counter()
     problem = FitProblem(target, band, order=order, rate_ratio=rate_ratio, T=T, hold_aware=hold_aware, K=K,
                          pole_margin=pole_margin, max_out_of_band_db=max_out_of_band_db)
     near = warm_starts(problem)[:starts]
-    mapped = bool(near) and near[0][1]["rate_ratio"] != problem.m
-    if mapped:
-        near = warm_starts(problem, count=MAP_STARTS)[:MAP_STARTS]
     label = f"fit {target.label()} n={problem.n} on {problem.band[0]:g}-{problem.band[1]:g} Hz"
-    best, nfev = None, 0
-
-    def finish(theta, nfev):  # LM to the end, then BFGS
-        theta, _, n = lm_polish(problem, theta)
-        theta, J, n2 = bfgs_polish(problem, theta)
-        return theta, J, nfev + n + n2
-
-    followed = []
-    with Progress(label, len(near) or None, unit="warm starts", enabled=progress) as shown:
-        for _, point in near:  # each followed and polished a little (mapped: both ways, where they differ)
-            for flip in (False, True) if mapped else (False,):
-                theta, J, nfev = _follow(problem, point, nfev, max_iter=_FIRST_POLISH, flip=flip)
-                if not any(np.array_equal(theta, other) for _, other in followed):
-                    followed.append((J, theta))
+    if not near:
+        found = neighbour(problem)
+        if found is None:
+            return _gspo_route(problem, seed, started, progress)
+        theta, J, nfev = _neighbour_route(problem, *found, label, progress)
+        return fit_result(problem, theta, method="neighbour", seed=seed, nfev=nfev, started=started, J_search=J)
+    followed, nfev = [], 0
+    with Progress(label, len(near), unit="warm starts", enabled=progress) as shown:
+        for _, point in near:  # each followed and polished a little
+            theta, J, nfev = _follow(problem, point, nfev, max_iter=_FIRST_POLISH)
+            followed.append((J, theta))
             shown.advance(note=f"J = {min(J for J, _ in followed):.6g}")
-    # The best polished to the end; mapped, every one (after the short polish J at m still ranks them wrongly:
-    # measured, m = 4, n = 3: 18.57 there led to 1.57, 7.34 to 3.52)
-    for _, theta in sorted(followed, key=lambda c: c[0])[: None if mapped else 1]:
-        theta, J, nfev = finish(theta, nfev)
-        if best is None or J < best[1]:
-            best = (theta, J)
-    if best is not None and (mapped or best[1] <= POOR * max(point["J"] for _, point in near)):
-        return fit_result(problem, best[0], method="warm-start", seed=seed, nfev=nfev, started=started,
-                          J_search=best[1])
-    return _gspo_route(problem, seed, started, progress, best)
+    theta, J, n = _finish(problem, min(followed, key=lambda c: c[0])[1])
+    nfev += n
+    if J <= POOR * max(point["J"] for _, point in near):
+        return fit_result(problem, theta, method="warm-start", seed=seed, nfev=nfev, started=started, J_search=J)
+    return _gspo_route(problem, seed, started, progress, (theta, J))
+
+
+def _neighbour_route(problem, m0, n0, point, label, progress):
+    """From the solved ``point`` of the family at rate ratio ``m0`` and order ``n0``: followed to the problem's
+    target and band there, moved to the problem's rate ratio (:func:`~.starts.rate_starts`, each polished,
+    the best kept), then raised to its order (:func:`~.starts.order_starts`, the same); returns
+    ``(theta, J, nfev)``."""
+    options = dict(T=problem.T, hold_aware=problem.hold_aware, K=problem.K, pole_margin=problem.pole_margin,
+                   max_out_of_band_db=problem.max_out_of_band_db)
+    theta, J, nfev = _follow(problem, point, 0)
+    base = FitProblem(problem.target, problem.band, order=n0, rate_ratio=m0, **options)
+    with Progress(f"{label} from rate ratio {m0}, order {n0}", None, unit="starts", enabled=progress) as shown:
+        if m0 != problem.m:
+            moved = FitProblem(problem.target, problem.band, order=n0, rate_ratio=problem.m, **options)
+            (theta, J), n = _best_of(moved, rate_starts(base, theta, problem.m), shown)
+            nfev, base = nfev + n, moved
+        if n0 != problem.n:
+            (theta, J), n = _best_of(problem, order_starts(base, theta, problem.n), shown)
+            nfev += n
+    return theta, J, nfev
 
 
 def _gspo_route(problem, seed, started, progress, warm=None):
@@ -394,6 +419,9 @@ FAMILIES = (
     ("integrator", None, (1e-3, 0.5), 2, (1, 2, 3, 4), False, None),
     ("lowpass", 10.0, (1e-3, 0.1), 2, (3,), True, None),
     ("integrator", None, (1e-3, 0.1), 3, (3,), True, 3.0),  # rate_ratio 3, the FMUs' default order
+    # The FMUs' objective at rate ratios 3-8, seeded by fit_fast's neighbour route from rate ratio 2
+    ("integrator", None, (1e-3, 0.1), 3, (1, 2), True, 3.0),
+    *(("integrator", None, (1e-3, 0.1), m, (1, 2, 3), True, 3.0) for m in range(4, 9)),
 )
 
 
@@ -404,9 +432,13 @@ def _grid(kind):
 
 
 def regenerate_family(kind, tau_norm, band_norm, m, n, hold_aware, oob, *, progress=True):
-    """One family of the map: GSPO at the grid's ends, next to 1 and at the multiples of 0.25, then
-    a continuation sweep along the grid up and one down (each point keeps the best solution reached).
-    Returns the family dict."""
+    """One family of the map: GSPO at the grid's ends, next to 1 and at the multiples of 0.25, then a
+    continuation sweep along the grid up and one down (each point keeps the best solution reached), then
+    :func:`bridge_family`. Returns the family dict.
+
+    At a rate ratio other than 2 the seeds are :func:`fit_fast`'s (its neighbour route from rate ratio 2
+    matched or beat the full GSPO at rate ratios 4-8, 20-40x faster), at the ends, next to 1 and at 0.5 and
+    1.5 only, and the bridges reach 2 points: a family at m = 8, order 3 takes about 10 minutes so."""
     from .fit import fit_multirate
 
     T = 1e-3
@@ -424,12 +456,13 @@ def regenerate_family(kind, tau_norm, band_norm, m, n, hold_aware, oob, *, progr
         return False
 
     label = f"map {kind} n={n} band {band_norm[0]:g}-{band_norm[1]:g}"
+    step = 0.25 if m == 2 else 0.5
     seeds = [i for i, x in enumerate(xs) if i in (0, len(xs) - 1) or abs(x - 1.0) < 1.5 * _R_STEP
-             or abs(x / 0.25 - round(x / 0.25)) < 1e-9]
+             or abs(x / step - round(x / step)) < 1e-9]
     with Progress(label, len(seeds) + 2 * len(xs), unit="steps", enabled=progress) as shown:
         for i in seeds:
-            res = fit_multirate(problems[i].target, band, order=n, rate_ratio=m, T=T, hold_aware=hold_aware,
-                                max_out_of_band_db=oob)
+            res = (fit_multirate if m == 2 else fit_fast)(problems[i].target, band, order=n, rate_ratio=m, T=T,
+                                                          hold_aware=hold_aware, max_out_of_band_db=oob)
             offer(i, res.theta)
             shown.advance()
         for order in (range(len(xs)), range(len(xs) - 1, -1, -1)):
@@ -446,7 +479,7 @@ def regenerate_family(kind, tau_norm, band_norm, m, n, hold_aware, oob, *, progr
     return bridge_family({"kind": kind, "tau_norm": tau_norm, "band_norm": list(band_norm), "rate_ratio": m,
                           "order": n, "hold_aware": hold_aware, "max_out_of_band_db": oob,
                           "points": [{"x": x, "theta": b[0].tolist(), "J": b[1]} for x, b in zip(xs, best)]},
-                         progress=progress)
+                         reach=5 if m == 2 else 2, progress=progress)
 
 
 def bridge_family(fam, reach=5, progress=True):

@@ -77,6 +77,16 @@ def reflection_from_poly(a):
     return k
 
 
+def _roots_of(den):
+    """Roots of every row of monic denominators ``den`` (P, d + 1), through companion matrices (one batched
+    eigenvalue call): the fast-rate poles of ``1/A`` in ``z^(1/m)``."""
+    P, d = den.shape[0], den.shape[1] - 1
+    companion = np.zeros((P, d, d))
+    companion[:, 0, :] = -den[:, 1:]
+    companion[:, np.arange(1, d), np.arange(d - 1)] = 1.0
+    return np.linalg.eigvals(companion)
+
+
 class _ReIm:
     """A complex matrix ``B`` kept as real and imaginary parts, multiplied with real matrix products only."""
 
@@ -171,7 +181,7 @@ class FitProblem:
         e_p = np.degrees(np.angle(ratio))
         return e_g, e_p, e_p - np.copysign(180.0, e_p)  # the last: phase error of -f
 
-    def _J_of(self, num, inv, den):
+    def _J_of(self, num, inv, den, angles=None):
         e_g, e_p, e_p_neg = self._errors_of(num, inv)
         K = self.K
         g = e_g[:, :K]
@@ -180,16 +190,17 @@ class FitProblem:
             if self.f_out.size:  # gain above the target's by more than allowed, with the fitted overall gain
                 offset = np.mean(g, axis=1)[:, None] + self.max_out_of_band_db
                 J = J + np.mean(np.maximum(e_g[:, K:] - offset, 0.0) ** 2, axis=1)
-                e, above = self._pole_excess(num, den, offset)
+                e, above = self._pole_excess(num, den, offset, angles)
                 J = J + np.sum(e**2, axis=1) / np.maximum(above, 1)
         return np.where(np.isfinite(J), J, np.inf)
 
-    def residuals(self, theta):
+    def residuals(self, theta, angles=None):
         """Residuals whose sum of squares is ``J`` (row by row), for least-squares polishes.
 
         In order: the centred gain errors and the phase errors of the better sign on the band (each over
         ``sqrt(K)``), then with an out-of-band limit the excesses on the out-of-band grid and at the poles
-        (:meth:`_pole_excess`). Returns shape ``(P, R)``; a row with a non-finite residual is all ``inf``.
+        (:meth:`_pole_excess`; ``angles``: see :meth:`pole_angles`). Returns shape ``(P, R)``; a row with a
+        non-finite residual is all ``inf``.
         """
         theta = np.atleast_2d(np.asarray(theta, dtype=float))
         k = theta[:, self.n :]
@@ -204,32 +215,62 @@ class FitProblem:
             if self.f_out.size:
                 offset = mean_g + self.max_out_of_band_db
                 parts.append(np.maximum(e_g[:, K:] - offset, 0.0) / np.sqrt(self.f_out.size))
-                e, above = self._pole_excess(num, self._denominator(k), offset)
+                e, above = self._pole_excess(num, self._denominator(k), offset, angles)
                 parts.append(e / np.sqrt(np.maximum(above, 1))[:, None])
             res = np.concatenate(parts, axis=1)
         return np.where(np.all(np.isfinite(res), axis=1)[:, None], res, np.inf)
 
-    def _pole_excess(self, num, den, offset):
+    def poles(self, theta):
+        """Fast-rate poles of every row of ``theta``, shape ``(P, m n)`` (one batched eigenvalue call)."""
+        return _roots_of(self._denominator(np.atleast_2d(np.asarray(theta, dtype=float))[:, self.n :]))
+
+    def pole_angles(self, theta, near):
+        """``|angle|`` of the fast-rate poles of every row of ``theta`` [rad per fast tick], from ``near``, the
+        poles of a point close to all of them (:meth:`poles`), by two Newton steps per pole; None without an
+        out-of-band limit (no gain at the poles in ``J``).
+
+        ``J``'s gain at the poles needs them, and an eigenvalue problem per row is nearly all of ``J``'s
+        cost at m n = 24 (30 ms a row at m n = 192). A polish's finite-difference batch moves each row by
+        about 1e-7 from its centre: from the centre's poles two Newton steps find a simple pole to rounding,
+        a double one to about 1e-7. Pass the result as ``angles`` to :meth:`residuals` and ``__call__``.
+        (The centre's angles themselves will not do: at a pole next to a zero of the hold, the gain there
+        moves to first order with the pole; measured, the polish then stops at 10x the J it reaches.)
+        """
+        if not self.f_out.size:
+            return None
+        den = self._denominator(np.atleast_2d(np.asarray(theta, dtype=float))[:, self.n :])
+        p = np.broadcast_to(np.asarray(near, dtype=complex), (den.shape[0], den.shape[1] - 1)).copy()
+        with np.errstate(all="ignore"):
+            for _ in range(2):
+                A, dA = np.ones_like(p), np.zeros_like(p)  # Horner for A and A' at once
+                for c in den[:, 1:].T:
+                    dA = dA * p + A
+                    A = A * p + c[:, None]
+                p = np.where(np.abs(dA) > 0, p - A / dA, p)
+        return np.abs(np.angle(p))
+
+    def _pole_excess(self, num, den, offset, angles=None):
         """Excess of the gain over ``offset`` [dB] at the frequencies of the poles above the band.
 
         A lightly damped pole pair peaks at its own angle, in a band narrower than any affordable grid's
         spacing (about ``pole_margin m / (pi T)`` Hz): measured, a penalty on the grid alone was beaten by a
         pole between its points (0.2 dB seen, +12.7 dB there). So the gain is also taken at every pole.
         Returns the excess per pole ``(P, m n)`` (0 for poles in or below the band) and the number of poles
-        above the band per row; ``J`` adds the mean squared excess over those.
+        above the band per row; ``J`` adds the mean squared excess over those. ``angles``: the poles' angles, if
+        known (:meth:`pole_angles`).
         """
         P, d = den.shape[0], den.shape[1] - 1
-        companion = np.zeros((P, d, d))
-        companion[:, 0, :] = -den[:, 1:]
-        companion[:, np.arange(1, d), np.arange(d - 1)] = 1.0
-        angle = np.abs(np.angle(np.linalg.eigvals(companion)))  # per fast tick; poles of 1/A in z^(1/m)
+        angle = np.abs(np.angle(_roots_of(den))) if angles is None else angles
         f_pole = angle * self.m / (2 * np.pi * self.T)
         above = (f_pole > self.band[1]) & (f_pole > 0)
         if not np.any(above):
             return np.zeros((P, d)), np.zeros(P)
         x = np.exp(-1j * angle)  # one fast delay at the pole's frequency
-        N = np.einsum("pi,pki->pk", num, x[:, :, None] ** (self.m * np.arange(num.shape[1])))
-        A = np.einsum("pi,pki->pk", den, x[:, :, None] ** np.arange(d + 1))
+        N, A, z = np.zeros_like(x), np.zeros_like(x), x**self.m  # by Horner: N in z^-1 = x^m, A in x
+        for c in num.T[::-1]:
+            N = N * z + c[:, None]
+        for c in den.T[::-1]:
+            A = A * x + c[:, None]
         seen = self.scale * (hold_response(x, self.m) if self.hold_aware else 1.0)
         with np.errstate(divide="ignore", invalid="ignore"):
             F = self.target.response(2 * np.pi * np.where(above, f_pole, self.band[1]))
@@ -240,11 +281,12 @@ class FitProblem:
     def _num(self, b):
         return np.concatenate([np.ones((b.shape[0], 1)), b], axis=1)
 
-    def __call__(self, theta):
-        """``J`` of every row of ``theta``, with the numerator gain and sign in closed form."""
+    def __call__(self, theta, angles=None):
+        """``J`` of every row of ``theta``, with the numerator gain and sign in closed form (``angles``: see
+        :meth:`pole_angles`)."""
         theta = np.atleast_2d(np.asarray(theta, dtype=float))
         k = theta[:, self.n :]
-        return self._J_of(self._num(theta[:, : self.n]), self._inv_target(k), self._denominator(k))
+        return self._J_of(self._num(theta[:, : self.n]), self._inv_target(k), self._denominator(k), angles)
 
     def project(self, k):
         """Near-best normalised numerators ``b`` for reflection coefficients ``k``, and their ``J``.

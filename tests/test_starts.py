@@ -1,0 +1,95 @@
+"""Starts of a fit from a neighbouring solution (fracimp_fmu.fractional.starts): where each construction puts
+the poles and zeros, checked against the construction's own algebra (continuous-time poles kept, the hold's
+zeros, an exactly cancelled pole-zero pair)."""
+
+import numpy as np
+import pytest
+
+from fracimp_fmu.fractional import fit, integrator, starts
+from fracimp_fmu.fractional.fit import FitProblem
+from fracimp_fmu.fractional.multirate import hold_response
+
+T = 1e-3
+
+
+def _problem(n, m, **options):
+    return FitProblem(integrator(0.8), (1.0, 100.0), order=n, rate_ratio=m, T=T, hold_aware=True,
+                      max_out_of_band_db=3.0, **options)
+
+
+def _theta(problem, b, poles):
+    return np.concatenate([b, fit.reflection_from_poly(np.poly(np.asarray(poles) / (1 - problem.pole_margin)).real)])
+
+
+def _has(got, want, tol):
+    return all(np.min(np.abs(got - w)) < tol for w in want)
+
+
+@pytest.mark.parametrize("m", [2, 3, 5, 8])
+def test_moving_a_filter_to_another_rate_ratio_keeps_its_continuous_time_poles(m):
+    p2, pm = _problem(2, 2), _problem(2, m)
+    theta2 = np.array([-1.4, 0.45])  # a numerator; the poles below
+    poles = np.array([0.99, 0.95 * np.exp(0.4j), 0.95 * np.exp(-0.4j), -0.7])
+    moved = pm.filter(starts.map_rate(p2, _theta(p2, theta2, poles), m))
+    s = np.log(poles[:3].astype(complex)) * 2 / T  # the continuous-time poles of the three not at -0.7
+    want = np.concatenate([np.exp(s * T / m), [-0.7 ** (2 / m)], np.zeros(2 * (m - 2))])
+    got = moved.poles()
+    assert got.size == want.size
+    for w in want:  # each wanted pole is there (the zeros at 0 of a multiple root: to its m-th root of 1e-16)
+        assert np.min(np.abs(got - w)) < (1e-6 if w != 0 else 1e-16 ** (1 / (2 * (m - 2)))), (w, got)
+    np.testing.assert_allclose(moved.num / moved.num[0], np.concatenate([[1.0], theta2]), rtol=1e-12)
+    near_one = pm.filter(starts.map_rate(p2, _theta(p2, theta2, [0.9989, 0.5, 0.3, 0.1]), m))
+    assert np.max(np.abs(near_one.poles())) <= 1 - p2.pole_margin  # 0.9989^(2/m) beyond the margin: put on it
+
+
+@pytest.mark.parametrize("m", [3, 4, 5, 8])
+def test_hold_cancelling_puts_poles_at_the_zeros_of_the_hold_and_keeps_the_slow_poles(m):
+    """From an m = 2 filter of order 3 with two poles at the hold's zero (-1): at m, as many at each zero of
+    the hold at m (``per_zero="as-m0"``) while the degree 3 m allows, the slow poles moved as by map_rate."""
+    p2, pm = _problem(3, 2), _problem(3, m)
+    rho = 1 - p2.pole_margin
+    slow = np.array([0.999, 0.977, 0.888, 0.3])
+    theta = starts.hold_cancelling(p2, _theta(p2, [-2.6, 2.3, -0.65], np.concatenate([slow, [-0.998, -0.997]])), m)
+    got = pm.filter(theta).poles()
+    assert got.size == 3 * m
+    assert _has(got, np.minimum(slow ** (2 / m), rho * (1 - 1e-9)), 1e-6)
+    zeros = np.exp(2j * np.pi * np.arange(1, m) / m)  # of (1 + x + ... + x^(m-1)) / m
+    assert np.allclose(np.abs(np.polyval(np.ones(m), zeros)), 0, atol=1e-12)
+    # per zero nearest the band first, two poles each at 0.999 of the margin circle while 3 m - 4 allows
+    placed, budget = 0, 3 * m - 4
+    for k in range(1, m // 2 + 1):
+        group = 1 if 2 * k == m else 2
+        if placed + 2 * group <= budget:
+            near = np.abs(got - 0.999 * rho * zeros[k - 1]) < 1e-4
+            assert near.sum() == 2, (k, got)  # a double root: found to about sqrt(eps)
+            placed += 2 * group
+    assert np.sum(np.abs(got) < 1e-3) == budget - placed  # the rest at 0
+    one = pm.filter(starts.hold_cancelling(p2, theta_2 := _theta(p2, [-2.6, 2.3, -0.65],
+                                                                  np.concatenate([slow, [-0.998, -0.997]])), m,
+                                           per_zero=1, rest="fill"))
+    assert np.sum(np.abs(one.poles()) < 1e-3) <= 1  # "fill": every pole but at most one near the hold's zeros
+    assert len(starts.rate_starts(p2, theta_2, m)) >= 6
+
+
+@pytest.mark.parametrize("m", [2, 3, 4])
+def test_raising_the_order_with_a_cancelled_pair_keeps_the_filter(m):
+    """Order 2 to 4: a zero 1 - c z^-1 and the m-th roots of c as poles, twice, cancel exactly (x^m = z^-1):
+    for c inside the unit circle the same N/A on the whole fast-rate circle."""
+    p, p4 = _problem(2, m), _problem(4, m)
+    poles = [0.99, 0.9, 0.5] + [0.7 * np.exp(2j * np.pi * k / (2 * m)) * s for k in range(1, m) for s in (1, -1)]
+    poles = np.array(poles[: 2 * m]) if m > 2 else np.array([0.99, 0.9, 0.5, -0.6])
+    theta = _theta(p, [-1.3, 0.4], poles)
+    x = np.exp(-1j * np.linspace(0.01, np.pi, 300))  # one fast delay
+
+    def raw(problem, t):  # N(x^m) / A(x), the filter before its closed-form gain
+        num = np.concatenate([[1.0], t[: problem.n]])
+        return np.polyval(num[::-1], x**m) / np.polyval(problem._denominator(t[None, problem.n :])[0][::-1], x)
+
+    raised = starts.order_starts(p, theta, 4)
+    assert len(raised) == len(starts.ORDER_ZEROS)
+    for c, t in zip(starts.ORDER_ZEROS, raised):
+        assert t.size == p4.dim and p4.filter(t).is_stable()
+        if abs(c) < 1:
+            np.testing.assert_allclose(raw(p4, t), raw(p, theta), rtol=1e-7)
+        else:  # beyond the circle the poles stop on the margin: the zero 1.003 and poles at 0.999^(1/m) remain
+            assert np.max(np.abs(p4.filter(t).poles())) <= (1 - p.pole_margin) * (1 + 1e-6)  # a double root there
