@@ -12,7 +12,7 @@ All in one process, one after the other (T = 1 ms, m = 2), for n = 1..4 on six p
 Methods, each on the same objective and parametrisation:
 
 - ``fast``: :func:`~fracimp_fmu.fractional.fastfit.fit_fast` (what the FMUs and the fit cache use); its
-  route (``warm-start`` or ``gspo``) is recorded;
+  route (``warm-start``, ``neighbour`` or ``gspo``) is recorded;
 - ``de``: scipy ``differential_evolution`` (popsize 30 per dimension), polished;
 - ``multistart``: 50 seeded L-BFGS-B starts, polished;
 - ``gspo``: :func:`~fracimp_fmu.fractional.fit.fit_multirate`, the full budget of ``fracimp fit`` (on
@@ -23,7 +23,8 @@ ratios, order 4, ``T_in`` far from 1 ms, the DOB's Q part at m = 4), against the
 (made once by ``--references``), and the FMU start-up (a fresh process per start: load, instantiate,
 initialise, one step) of FractionalImpedance with ``r = 0.8, f_high = 80 Hz`` (no shipped fit): cold
 (empty fit cache), warm (the cache filled by the cold start), baked (``fracimp build --set``), and cold
-with ``r = 0.8`` at ``rate_ratio`` 3 and 4 and at order 4, against the shipped defaults.
+with ``r = 0.8`` at ``rate_ratio`` 3, 4, 5, 8 and 16, at ``T_in`` = 5 ms and at order 4 (``rate_ratio`` 2
+and 4), against the shipped defaults.
 
 Prints a table with the ratios (J to the best of DE and multi-start, time to the faster of them; fast J
 to GSPO's), the issue's criteria (printed, never asserted), and writes ``bench/results/fit.json``
@@ -57,9 +58,11 @@ OTHER = {"r0.8 1-100": (0.8, (1.0, 100.0), True, OUT_OF_BAND_DB),
          "r0.37 2-80": (0.37, (2.0, 80.0), True, OUT_OF_BAND_DB),
          "r1.33 0.5-150": (1.33, (0.5, 150.0), True, OUT_OF_BAND_DB)}
 STARTUP = {"r": 0.8, "f_high": 80.0}
-# Cold start-ups beyond the m = 2 map's first families: another rate ratio, order 4 (FractionalImpedance, r = 0.8).
-STARTUP_OFF_MAP = {"cold rate_ratio 3": {"r": 0.8, "rate_ratio": 3}, "cold rate_ratio 4": {"r": 0.8, "rate_ratio": 4},
-                   "cold order 4": {"r": 0.8, "order": 4}}
+# Cold start-ups beyond the m = 2 map's first families (FractionalImpedance, r = 0.8, order 3 unless said):
+# other rate ratios (3-8 mapped, 16 beyond the map), another input period, order 4.
+STARTUP_OFF_MAP = {**{f"cold rate_ratio {m}": {"r": 0.8, "rate_ratio": m} for m in (3, 4, 5, 8, 16)},
+                   "cold T_in 5 ms": {"r": 0.8, "T_in": 5e-3, "f_d": 50.0}, "cold order 4": {"r": 0.8, "order": 4},
+                   "cold order 4, rate_ratio 4": {"r": 0.8, "order": 4, "rate_ratio": 4}}
 REFERENCES_PATH = HERE.parent / "tests" / "data" / "fit_references.json"
 J_TOLERANCE = 1.05  # the fast fit's J at most this times full GSPO's (issue 13)
 STARTUP_FACTOR = 5.0  # a start-up with any admissible filter within this times the shipped default's

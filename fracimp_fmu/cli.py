@@ -258,13 +258,16 @@ def _fit_arguments(p):
                    help="gspo (default): the full global search (GSPO, then a polish), what the shipped tables "
                         "and the fast fit's map are made with; fast: the fit an FMU does at start-up "
                         "(fracimp_fmu.fractional.fastfit: a warm start from the precomputed map, continued and "
-                        "polished, in about a second near the map; GSPO where no warm start is near). The "
-                        "route taken is shown")
+                        "polished, in about a second near the map; else from the nearest solved neighbour at "
+                        "another rate ratio or a lower order; GSPO where nothing is near). The route taken is "
+                        "shown")
     p.add_argument("--no-progress", action="store_true", help="do not show progress")
 
 
 _ROUTES = {"gspo": "GSPO (global search), then a polish", "pso": "PSO (global search), then a polish",
-           "warm-start": "fast fit: a warm start from the precomputed map, continued and polished"}
+           "warm-start": "fast fit: a warm start from the precomputed map, continued and polished",
+           "neighbour": "fast fit: from the map's nearest solved neighbour (another rate ratio or a lower order), "
+                        "its poles moved, polished"}
 
 
 def _fit_report(res):

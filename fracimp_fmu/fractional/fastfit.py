@@ -422,6 +422,9 @@ FAMILIES = (
     # The FMUs' objective at rate ratios 3-8, seeded by fit_fast's neighbour route from rate ratio 2
     ("integrator", None, (1e-3, 0.1), 3, (1, 2), True, 3.0),
     *(("integrator", None, (1e-3, 0.1), m, (1, 2, 3), True, 3.0) for m in range(4, 9)),
+    # The FMUs' objective for other input periods (T_in = 0.1, 2.5 and 5 ms on 1-100 Hz)
+    *(("integrator", None, band_norm, 2, (1, 2, 3), True, 3.0) for band_norm in ((1e-4, 1e-2), (2.5e-3, 0.25),
+                                                                                  (5e-3, 0.5))),
 )
 
 
@@ -436,9 +439,10 @@ def regenerate_family(kind, tau_norm, band_norm, m, n, hold_aware, oob, *, progr
     continuation sweep along the grid up and one down (each point keeps the best solution reached), then
     :func:`bridge_family`. Returns the family dict.
 
-    At a rate ratio other than 2 the seeds are :func:`fit_fast`'s (its neighbour route from rate ratio 2
-    matched or beat the full GSPO at rate ratios 4-8, 20-40x faster), at the ends, next to 1 and at 0.5 and
-    1.5 only, and the bridges reach 2 points: a family at m = 8, order 3 takes about 10 minutes so."""
+    At a rate ratio other than 2 every point is seeded by :func:`fit_fast` (its neighbour route from rate
+    ratio 2 matched or beat the full GSPO at rate ratios 4-8, 20-40x faster; seeds 0.45 apart and the sweeps
+    between them reached 1.23x GSPO's J at m = 6, r = 0.8), and the bridges reach 2 points: a family at
+    m = 8, order 3 takes about 10 minutes so."""
     from .fit import fit_multirate
 
     T = 1e-3
@@ -456,7 +460,7 @@ def regenerate_family(kind, tau_norm, band_norm, m, n, hold_aware, oob, *, progr
         return False
 
     label = f"map {kind} n={n} band {band_norm[0]:g}-{band_norm[1]:g}"
-    step = 0.25 if m == 2 else 0.5
+    step = 0.25 if m == 2 else _R_STEP
     seeds = [i for i, x in enumerate(xs) if i in (0, len(xs) - 1) or abs(x - 1.0) < 1.5 * _R_STEP
              or abs(x / step - round(x / step)) < 1e-9]
     with Progress(label, len(seeds) + 2 * len(xs), unit="steps", enabled=progress) as shown:
