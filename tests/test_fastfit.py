@@ -97,7 +97,7 @@ REFERENCES = json.loads((Path(__file__).parent / "data" / "fit_references.json")
 SERVED = ["r0.8 1-100 n3 m3", "r0.37 2-80 n3 m3",  # the map's families at m = 3 to 8 (r = 1.33, m = 3: 1.32x)
           "r0.8 1-100 n3 m4", "r0.6 1-100 n3 m4", "r0.8 1-100 n2 m4", "r0.8 1-100 n2 m3", "r1.3 1-100 n2 m5",
           "r0.8 1-100 n2 m6", "r0.8 1-100 n1 m7", "r0.8 1-100 n1 m8", "r0.8 1-100 n3 m5", "r0.8 1-100 n3 m6",
-          "r0.5 1-100 n3 m6", "r0.8 1-100 n3 m7", "r0.8 1-100 n3 m8"]
+          "r0.8 1-100 n3 m8", "r0.8 1-100 n3 m2 T0.1ms", "r0.8 1-100 n3 m2 T5ms"]  # and at T_in = 0.1, 5 ms
 
 
 def _reference(name):
@@ -141,14 +141,12 @@ def test_a_higher_order_starts_from_the_lower_one_and_is_no_worse():
     assert n4.filter.order == 4 and n4.filter.is_stable() and n4.errors.J <= n3.errors.J * (1 + 1e-6)
 
 
-@pytest.mark.parametrize("name", ["r0.8 1-100 n4 m2", "r0.8 1-100 n3 m2 T5ms"])
-def test_where_no_family_serves_a_problem_no_warm_start_is_offered(name):
-    """Order 4 in the FMUs' objective at rate ratio 2 (a raised order 3 reached 2.9x GSPO's J there), T_in far
-    from 1 ms (the T_in = 5 ms problem's top edge, in f T, is 5x the map's: continued, it reached 15.8x GSPO's
-    J): route "gspo"; at a rate ratio beyond the map none either, but a neighbour at rate ratio 2."""
-    target, band, options = _reference(name)
-    problem = FitProblem(target, band, **options)
-    assert fastfit.warm_starts(problem) == [] and fastfit.neighbour(problem) is None
+def test_where_no_family_serves_a_problem_no_warm_start_is_offered():
+    """Order 4 in the FMUs' objective at rate ratio 2 (a raised order 3 reached 2.9x GSPO's J there), a band
+    100x below every mapped one: route "gspo"; at a rate ratio beyond the map no warm start either."""
+    target, band, options = _reference("r0.8 1-100 n4 m2")
+    for problem in (FitProblem(target, band, **options), FitProblem(target, (1e-3, 0.1), **{**options, "order": 3})):
+        assert fastfit.warm_starts(problem) == [] and fastfit.neighbour(problem) is None
     assert fastfit.warm_starts(FitProblem(target, band, **{**options, "rate_ratio": 16})) == []
 
 

@@ -14,17 +14,17 @@ problems a controller meets are close to one already solved, so :func:`fit_fast`
    runs GSPO with the budget of :func:`~.fit.fit_multirate`, then the same polish (route ``"gspo"``).
 
 Where no family of the problem's rate ratio and order is near, the problem's nearest solved neighbour
-(:func:`neighbour`: a lower order at its rate ratio, or rate ratio 2) is followed to its target and band,
+(:func:`neighbour`: rate ratio 2 at its order, else a lower order) is followed to its target and band,
 then moved to its rate ratio and raised to its order by the starts of :mod:`.starts`, each polished
-(route ``"neighbour"``). Only where nothing is near (another target kind, a band more than
-:data:`NEAR_BAND` times from every mapped one or a top edge more than :data:`NEAR_TOP` times above it)
-does it run GSPO.
+(route ``"neighbour"``). At rate ratio 2 a higher order is left to GSPO (a raised order 3 reached 2.9x
+its J at order 4). Only where nothing is near (another target kind, a band more than :data:`NEAR_BAND`
+times from every mapped one or a top edge more than :data:`NEAR_TOP` times above it) does it run GSPO.
 
-``FitResult.method`` says which route was taken. Everything here needs
-numpy only: an FMU fits with it where scipy is not installed, and every host gets the same filter for the
-same problem. Either route ends with :func:`bfgs_polish` (numpy), which goes on where LM stalls.
-``python -m fracimp_fmu.fractional.fastfit`` regenerates the map (slow: full GSPO fits, then continuation
-along the ``r`` grid); ``--polish`` polishes the shipped one in place.
+``FitResult.method`` says which route was taken. Everything here needs numpy only: an FMU fits with it
+where scipy is not installed, and every host gets the same filter for the same problem. Every route ends
+with :func:`bfgs_polish` (numpy), which goes on where LM stalls. ``python -m fracimp_fmu.fractional.fastfit``
+regenerates the map (slow: GSPO fits, or at other rate ratios the neighbour route, then continuation along
+the ``r`` grid); ``--polish`` polishes the shipped one in place.
 """
 
 import json
@@ -439,10 +439,9 @@ def regenerate_family(kind, tau_norm, band_norm, m, n, hold_aware, oob, *, progr
     continuation sweep along the grid up and one down (each point keeps the best solution reached), then
     :func:`bridge_family`. Returns the family dict.
 
-    At a rate ratio other than 2 every point is seeded by :func:`fit_fast` (its neighbour route from rate
-    ratio 2 matched or beat the full GSPO at rate ratios 4-8, 20-40x faster; seeds 0.45 apart and the sweeps
-    between them reached 1.23x GSPO's J at m = 6, r = 0.8), and the bridges reach 2 points: a family at
-    m = 8, order 3 takes about 10 minutes so."""
+    At a rate ratio other than 2 the seeds are :func:`fit_fast`'s (its neighbour route from rate ratio 2
+    matched or beat the full GSPO at rate ratios 4-8, 20-40x faster), 0.15 apart (0.45 apart, the sweeps
+    between them reached 1.23x GSPO's J at m = 6, r = 0.8), and the bridges reach 2 points."""
     from .fit import fit_multirate
 
     T = 1e-3
@@ -460,7 +459,7 @@ def regenerate_family(kind, tau_norm, band_norm, m, n, hold_aware, oob, *, progr
         return False
 
     label = f"map {kind} n={n} band {band_norm[0]:g}-{band_norm[1]:g}"
-    step = 0.25 if m == 2 else _R_STEP
+    step = 0.25 if m == 2 else 0.15
     seeds = [i for i, x in enumerate(xs) if i in (0, len(xs) - 1) or abs(x - 1.0) < 1.5 * _R_STEP
              or abs(x / step - round(x / step)) < 1e-9]
     with Progress(label, len(seeds) + 2 * len(xs), unit="steps", enabled=progress) as shown:
