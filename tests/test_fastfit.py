@@ -61,7 +61,7 @@ def test_the_shipped_map_is_sound():
                            hold_aware=fam["hold_aware"], max_out_of_band_db=fam["max_out_of_band_db"])
             theta = np.asarray(point["theta"])
             assert np.all(np.abs(theta[p.n:]) <= 1.0)  # reflection coefficients: stable by construction
-            assert p(theta[None])[0] == pytest.approx(point["J"], rel=1e-4)  # sums differ by batch shape
+            assert p(theta[None])[0] == pytest.approx(point["J"], rel=1e-6)  # sums differ by batch shape
 
 
 PROBLEMS = [  # off the map's grid in r, in band, or both
@@ -158,3 +158,20 @@ def test_beyond_the_map_a_rate_ratio_starts_from_rate_ratio_2():
     res = fastfit.fit_fast(integrator(0.8), (1.0, 100.0), order=1, rate_ratio=12, T=1e-3, hold_aware=True,
                            max_out_of_band_db=3.0)
     assert res.method == "neighbour" and res.filter.is_stable() and res.filter.rate_ratio == 12
+
+
+@pytest.mark.parametrize("m", [2, 5, 16])
+def test_the_poles_found_by_newton_from_a_centre_are_the_eigenvalues(m):
+    """The polish's finite-difference batches take their poles' angles by two Newton steps from the centre's
+    poles (FitProblem.pole_angles): J as with an eigenvalue problem per row."""
+    p = FitProblem(integrator(0.8), (1.0, 100.0), order=3, rate_ratio=m, T=1e-3, hold_aware=True,
+                   max_out_of_band_db=3.0)
+    rng = np.random.default_rng(m)
+    theta = np.concatenate([rng.uniform(-1, 1, 3), rng.uniform(-0.9, 0.9, 3 * m)])
+    phi = p.to_free(theta)
+    batch = p.from_free(np.vstack([phi, phi + np.diag(1e-7 * np.maximum(1.0, np.abs(phi)))]))
+    angles = p.pole_angles(batch, p.poles(theta[None])[0])
+    assert angles.shape == (p.dim + 1, 3 * m)
+    np.testing.assert_allclose(p(batch, angles), p(batch), rtol=1e-10)
+    np.testing.assert_allclose(p.residuals(batch, angles), p.residuals(batch), rtol=1e-8, atol=1e-10)
+    assert FitProblem(integrator(0.8), (1.0, 100.0), order=3, rate_ratio=m, T=1e-3).pole_angles(batch, None) is None

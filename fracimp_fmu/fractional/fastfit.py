@@ -60,7 +60,7 @@ POOR = 2.0
 _map = None
 
 
-def lm_polish(problem, theta, *, max_iter=200, ftol=1e-12, window=(10, 1e-4), h=1e-7, newton=True):
+def lm_polish(problem, theta, *, max_iter=200, ftol=1e-12, window=(10, 1e-4), h=1e-7):
     """Levenberg–Marquardt on ``problem.residuals`` from ``theta``; returns ``(theta, J, nfev)``.
 
     Works in the free space (``u = arctanh k``), so every iterate is stable by construction. The Jacobian
@@ -69,7 +69,7 @@ def lm_polish(problem, theta, *, max_iter=200, ftol=1e-12, window=(10, 1e-4), h=
     ``ftol J``, when the last ``window[0]`` iterations together improved it by less than ``window[1] J``
     (measured: with an out-of-band limit the optimum often sits on the kink of the penalty, where LM
     crawls, 0.6 % in 190 iterations; ``None``: never), or when no damping improves it. Never returns a
-    worse point than ``theta``. With ``newton`` the Jacobian's batch finds its poles from the centre's
+    worse point than ``theta``. The Jacobian's batch finds its poles from the centre's by Newton
     (:meth:`~.fit.FitProblem.pole_angles`: one eigenvalue problem per iteration instead of ``D + 1``).
     """
     theta = np.asarray(theta, dtype=float)
@@ -86,7 +86,7 @@ def lm_polish(problem, theta, *, max_iter=200, ftol=1e-12, window=(10, 1e-4), h=
         for _ in range(max_iter):
             step = h * np.maximum(1.0, np.abs(phi))
             batch = problem.from_free(phi + np.diag(step))
-            R = problem.residuals(batch, _near(problem, batch, phi) if newton else None)
+            R = problem.residuals(batch, _near(problem, batch, phi))
             nfev += D
             jac = (R - res) / step[:, None]  # (D, n_residuals)
             if not np.all(np.isfinite(jac)):
@@ -118,7 +118,7 @@ def lm_polish(problem, theta, *, max_iter=200, ftol=1e-12, window=(10, 1e-4), h=
     return (problem.from_free(phi), J, nfev) if J < J0 else (theta, J0, nfev)
 
 
-def bfgs_polish(problem, theta, *, max_iter=500, gtol=1e-9, h=1e-7, newton=True):
+def bfgs_polish(problem, theta, *, max_iter=500, gtol=1e-9, h=1e-7):
     """BFGS on ``problem`` from ``theta`` in the free space, numpy only; returns ``(theta, J, nfev)``.
 
     Where LM stalls, BFGS goes on (measured: s^-0.37 on 2-80 Hz, n = 3, the FMUs' objective: LM stopped at
@@ -128,8 +128,9 @@ def bfgs_polish(problem, theta, *, max_iter=500, gtol=1e-9, h=1e-7, newton=True)
     valleys here are steep and narrow); the inverse Hessian starts as the identity and is not rescaled
     (measured: rescaled by the first step's curvature it shrank every later step to nothing). Stops when
     the gradient is below ``gtol``, no step decreases ``J``, or after ``max_iter`` iterations. Never
-    returns a worse point than ``theta``. With ``newton`` the gradient's batch finds its poles from the
-    centre's (as in :func:`lm_polish`).
+    returns a worse point than ``theta``. The gradient's batch and the line search find their poles from
+    the centre's by Newton (as in :func:`lm_polish`); the step the line search picks is checked with its own
+    poles, and where that differs the line search is done again with them.
     """
     theta = np.asarray(theta, dtype=float)
     J0 = float(problem(theta[None, :])[0])
@@ -138,7 +139,7 @@ def bfgs_polish(problem, theta, *, max_iter=500, gtol=1e-9, h=1e-7, newton=True)
     eye, ts = h * np.eye(D), 2.0 ** np.arange(10, -50, -1)
     def value_and_gradient(phi):
         batch = problem.from_free(np.vstack([phi, phi + eye, phi - eye]))
-        return problem(batch, _near(problem, batch, phi) if newton else None)
+        return problem(batch, _near(problem, batch, phi))
 
     with np.errstate(all="ignore"):
         f = value_and_gradient(phi)
@@ -153,13 +154,12 @@ def bfgs_polish(problem, theta, *, max_iter=500, gtol=1e-9, h=1e-7, newton=True)
             if not g @ d < 0:
                 H, d = np.eye(D), -g
             trials = problem.from_free(phi + ts[:, None] * d)
-            Jt = problem(trials, _near(problem, trials, phi) if newton else None)
+            Jt = problem(trials, _near(problem, trials, phi))
             nfev += ts.size
             Jt = np.where(np.isfinite(Jt), Jt, np.inf)
             best = int(np.argmin(Jt))
-            # Newton's poles hold for the short steps; the best step is checked with its own poles, and
-            # where that differs the line search is done again with them
-            if newton and problem.f_out.size and not abs(problem(trials[best : best + 1])[0] - Jt[best]) <= 1e-6 * J:
+            # Newton's poles hold for the short steps: the best step is checked with its own
+            if problem.f_out.size and not abs(problem(trials[best : best + 1])[0] - Jt[best]) <= 1e-6 * J:
                 Jt = problem(trials)
                 nfev += ts.size
                 Jt = np.where(np.isfinite(Jt), Jt, np.inf)
