@@ -94,10 +94,11 @@ def test_without_a_near_warm_start_the_route_is_gspo():
 # Full GSPO fits of problems beyond the m = 2 map's first families, made once (slow) by
 # `python bench/fit.py --references tests/data/fit_references.json`: the independent truth here.
 REFERENCES = json.loads((Path(__file__).parent / "data" / "fit_references.json").read_text())["problems"]
-SERVED = ["r0.8 1-100 n3 m3", "r0.37 2-80 n3 m3",  # the map's families at m = 3 to 8 (r = 1.33, m = 3: 1.32x)
+SERVED = ["r0.8 1-100 n3 m3", "r0.37 2-80 n3 m3",  # the map's families at m = 3 to 8 (r = 1.33, m = 3: 1.051x)
           "r0.8 1-100 n3 m4", "r0.6 1-100 n3 m4", "r0.8 1-100 n2 m4", "r0.8 1-100 n2 m3", "r1.3 1-100 n2 m5",
           "r0.8 1-100 n2 m6", "r0.8 1-100 n1 m7", "r0.8 1-100 n1 m8", "r0.8 1-100 n3 m5", "r0.8 1-100 n3 m6",
-          "r0.8 1-100 n3 m8", "r0.8 1-100 n3 m2 T0.1ms", "r0.8 1-100 n3 m2 T5ms"]  # and at T_in = 0.1, 5 ms
+          "r0.8 1-100 n3 m7", "r0.8 1-100 n3 m8", "r0.5 1-100 n3 m6",
+          "r0.8 1-100 n3 m2 T0.1ms", "r0.8 1-100 n3 m2 T5ms"]  # and at T_in = 0.1, 5 ms
 
 
 def _reference(name):

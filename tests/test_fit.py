@@ -252,7 +252,9 @@ def test_cli_fit_method_fast_takes_the_fast_route_and_says_which():
     assert "(warm-start, seed 0" in fast.stdout and "route:                     fast fit: a warm start" in fast.stdout
     expected = fastfit.fit_fast(integrator(0.83), (1.0, 100.0), hold_aware=True, max_out_of_band_db=3.0)
     assert f"J = {expected.errors.J:.6g}" in fast.stdout  # the library's fast fit, nothing else
-    far = _cli(*problem, "--rate-ratio", "3", "--method", "fast", "--band", "1", "400")  # no near warm start
+    moved = _cli(*problem, "--rate-ratio", "3", "--method", "fast", "--band", "1", "400")  # from rate ratio 2
+    assert moved.returncode == 0 and "(neighbour, seed 0" in moved.stdout and "nearest solved neighbour" in moved.stdout
+    far = _cli(*problem, "--rate-ratio", "3", "--method", "fast", "--band", "0.001", "0.1")  # nothing near
     assert far.returncode == 0 and "(gspo, seed 0" in far.stdout and "GSPO (global search)" in far.stdout
 
 

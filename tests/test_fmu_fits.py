@@ -160,8 +160,8 @@ def test_an_fmu_fits_at_start_up_with_numpy_only(fmus, tmp_path):
     assert len(list((tmp_path / "cache" / "fits").glob("*.json"))) == 1
 
 
-@pytest.mark.parametrize("m", [3, 4])
-def test_an_fmu_at_rate_ratio_3_or_4_fits_from_the_map_not_by_gspo(fmus, tmp_path, m):
+@pytest.mark.parametrize("m", [3, 5, 8])
+def test_an_fmu_at_rate_ratio_3_to_8_fits_from_the_map_not_by_gspo(fmus, tmp_path, m):
     got = _start(fmus["FractionalImpedance"], tmp_path / "cache", {"r": 0.8, "rate_ratio": m})
     assert got["statuses"]["exit"] == 0 and got["step"] == 0
     (fitted,) = [msg for msg in _messages(got) if msg.startswith("fitted s^-0.8")]
