@@ -176,3 +176,17 @@ def test_the_poles_found_by_newton_from_a_centre_are_the_eigenvalues(m):
     np.testing.assert_allclose(p(batch, angles), p(batch), rtol=1e-10)
     np.testing.assert_allclose(p.residuals(batch, angles), p.residuals(batch), rtol=1e-8, atol=1e-10)
     assert FitProblem(integrator(0.8), (1.0, 100.0), order=3, rate_ratio=m, T=1e-3).pole_angles(batch, None) is None
+
+
+def test_gspo_points_replaces_the_points_in_its_span_where_gspo_is_better():
+    fam = {"kind": "integrator", "tau_norm": None, "band_norm": [1e-3, 0.1], "rate_ratio": 2, "order": 1,
+           "hold_aware": True, "max_out_of_band_db": 3.0,
+           "points": [{"x": x, "theta": [0.0, 0.1, 0.1], "J": None} for x in (0.5, 0.8)]}
+    for p in fam["points"]:
+        p["J"] = float(fastfit._family_problem(fam, p["x"])(np.array([p["theta"]]))[0])
+    out = fastfit.gspo_points(fam, 0.7, 0.9, progress=False)
+    assert out["points"][0] == fam["points"][0]  # outside the span: as it was
+    gspo = fit_multirate(integrator(0.8), (1.0, 100.0), order=1, rate_ratio=2, T=1e-3, hold_aware=True,
+                         max_out_of_band_db=3.0)
+    assert out["points"][1]["J"] < fam["points"][1]["J"]
+    assert out["points"][1]["J"] == pytest.approx(gspo.errors.J, rel=1e-6)

@@ -479,10 +479,38 @@ def regenerate_family(kind, tau_norm, band_norm, m, n, hold_aware, oob, *, progr
                         best[i] = (theta, J)
                 prev = i
                 shown.advance()
-    return bridge_family({"kind": kind, "tau_norm": tau_norm, "band_norm": list(band_norm), "rate_ratio": m,
-                          "order": n, "hold_aware": hold_aware, "max_out_of_band_db": oob,
-                          "points": [{"x": x, "theta": b[0].tolist(), "J": b[1]} for x, b in zip(xs, best)]},
-                         reach=5 if m == 2 else 2, progress=progress)
+    fam = bridge_family({"kind": kind, "tau_norm": tau_norm, "band_norm": list(band_norm), "rate_ratio": m,
+                         "order": n, "hold_aware": hold_aware, "max_out_of_band_db": oob,
+                         "points": [{"x": x, "theta": b[0].tolist(), "J": b[1]} for x, b in zip(xs, best)]},
+                        reach=5 if m == 2 else 2, progress=progress)
+    span = GSPO_EVERY_POINT.get((tuple(band_norm), m, n))
+    return fam if span is None else gspo_points(fam, *span, progress=progress)
+
+
+# Families where GSPO at every grid point in (lo, hi) found what the seeds and sweeps did not (measured:
+# T_in = 0.1 ms, r = 0.8, J 1.12x GSPO's, 1.000x after; rate ratio 3, r = 1.35: 2.88 to 2.12).
+# {(band_norm, rate ratio, order): (lo, hi)}
+GSPO_EVERY_POINT = {((1e-4, 1e-2), 2, 3): (0.0, 2.0), ((1e-3, 0.1), 3, 3): (1.12, 1.57)}
+
+
+def gspo_points(fam, lo, hi, progress=True):
+    """A family with every point whose ``r`` lies in ``(lo, hi)`` replaced by a GSPO fit where that is better
+    (:func:`~.fit.fit_multirate`, its full budget). Returns a new dict."""
+    from .fit import fit_multirate
+
+    pts = [dict(p) for p in fam["points"]]
+    chosen = [p for p in pts if lo < p["x"] < hi]
+    with Progress(f"GSPO on the points of {fam['kind']} n={fam['order']} m={fam['rate_ratio']}", len(chosen),
+                  unit="points", enabled=progress) as shown:
+        for p in chosen:
+            problem = _family_problem(fam, p["x"])
+            res = fit_multirate(problem.target, problem.band, order=problem.n, rate_ratio=problem.m, T=problem.T,
+                                hold_aware=problem.hold_aware, max_out_of_band_db=problem.max_out_of_band_db)
+            J = float(problem(res.theta[None, :])[0])
+            if J < p["J"]:
+                p.update(theta=res.theta.tolist(), J=J)
+            shown.advance(note=f"r = {p['x']:g}: J = {p['J']:.4g}")
+    return {**fam, "points": pts}
 
 
 def bridge_family(fam, reach=5, progress=True):
