@@ -98,7 +98,8 @@ SERVED = ["r0.8 1-100 n3 m3", "r0.37 2-80 n3 m3",  # the map's families at m = 3
           "r0.8 1-100 n3 m4", "r0.6 1-100 n3 m4", "r0.8 1-100 n2 m4", "r0.8 1-100 n2 m3", "r1.3 1-100 n2 m5",
           "r0.8 1-100 n2 m6", "r0.8 1-100 n1 m7", "r0.8 1-100 n1 m8", "r0.8 1-100 n3 m5", "r0.8 1-100 n3 m6",
           "r0.8 1-100 n3 m7", "r0.8 1-100 n3 m8", "r0.5 1-100 n3 m6",
-          "r0.8 1-100 n3 m2 T0.1ms", "r0.8 1-100 n3 m2 T5ms"]  # and at T_in = 0.1, 5 ms
+          "r0.8 1-100 n3 m2 T0.1ms", "r0.8 1-100 n3 m2 T5ms",  # and at T_in = 0.1, 5 ms
+          "r0.8 1-100 n4 m2", "r0.5 1-100 n4 m2"]  # order 4: the map's exact points
 
 
 def _reference(name):
@@ -133,20 +134,25 @@ def test_from_rate_ratio_2_the_neighbour_route_is_as_good_as_the_stored_full_gsp
 
 
 def test_a_higher_order_starts_from_the_lower_one_and_is_no_worse():
-    """Order 4 at rate ratio 3: no family; the order-3 family's filter with a cancelled pole-zero pair, polished
-    (its J can only go down from the order-3 filter's: the start has that J exactly)."""
+    """Order 4 at rate ratio 3, r off the grid of the exact order-4 family at 2: the order-3 family's filter with
+    a cancelled pole-zero pair, polished (its J can only go down from the order-3 filter's: the start has that
+    J exactly)."""
     options = dict(rate_ratio=3, T=1e-3, hold_aware=True, max_out_of_band_db=3.0)
-    n3 = fastfit.fit_fast(integrator(0.8), (1.0, 100.0), order=3, **options)
-    n4 = fastfit.fit_fast(integrator(0.8), (1.0, 100.0), order=4, **options)
+    n3 = fastfit.fit_fast(integrator(0.83), (1.0, 100.0), order=3, **options)
+    n4 = fastfit.fit_fast(integrator(0.83), (1.0, 100.0), order=4, **options)
     assert (n3.method, n4.method) == ("warm-start", "neighbour")
     assert n4.filter.order == 4 and n4.filter.is_stable() and n4.errors.J <= n3.errors.J * (1 + 1e-6)
 
 
 def test_where_no_family_serves_a_problem_no_warm_start_is_offered():
-    """Order 4 in the FMUs' objective at rate ratio 2 (a raised order 3 reached 2.9x GSPO's J there), a band
-    100x below every mapped one: route "gspo"; at a rate ratio beyond the map no warm start either."""
+    """Order 4 in the FMUs' objective at rate ratio 2 off the exact family's grid, and order 5 (a raised order 3
+    reached 2.9x GSPO's J there), a band 100x below every mapped one: route "gspo"; at a rate ratio beyond
+    the map no warm start either."""
     target, band, options = _reference("r0.8 1-100 n4 m2")
-    for problem in (FitProblem(target, band, **options), FitProblem(target, (1e-3, 0.1), **{**options, "order": 3})):
+    off_grid = FitProblem(integrator(0.83), band, **options)
+    assert fastfit.warm_starts(FitProblem(target, band, **options)) != []  # r = 0.8 is on it
+    for problem in (off_grid, FitProblem(target, band, **{**options, "order": 5}),
+                    FitProblem(target, (1e-3, 0.1), **{**options, "order": 3})):
         assert fastfit.warm_starts(problem) == [] and fastfit.neighbour(problem) is None
     assert fastfit.warm_starts(FitProblem(target, band, **{**options, "rate_ratio": 16})) == []
 

@@ -10,6 +10,7 @@ bit; the modelDescription against the FMI 3.0 standalone build's. The FMUs run i
 import json
 import math
 import shutil
+import signal
 import subprocess
 import sys
 import xml.etree.ElementTree as ET
@@ -121,8 +122,10 @@ def test_a_c_host_without_python_runs_the_loop_and_gets_the_statuses(fmi3, loop3
     ctrl, ctrl_token = _unzipped(fmi3["FractionalImpedance"], tmp_path)
     plant, plant_token = _unzipped(fmi3["MotorPlant"], tmp_path)
     n, every, f_h = 2000, 5, 0.7
+    # SIGINT at its default in the host, however the suite was started (a background job inherits it ignored)
     done = subprocess.run([str(host), str(ctrl), ctrl_token, str(plant), plant_token, str(n), str(every), str(f_h)],
-                          capture_output=True, text=True, timeout=300, env={})
+                          capture_output=True, text=True, timeout=300, env={},
+                          preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
     assert done.returncode == 0 and done.stdout.endswith("DONE\n"), done.stderr[-3000:]
     rows = np.array([[float(v) for v in line.split()[1:]] for line in done.stdout.splitlines()
                      if line.startswith("ROW ")])

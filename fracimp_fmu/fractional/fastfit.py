@@ -238,7 +238,8 @@ def warm_starts(problem, count=2, *, rate_ratio=None, order=None):
     ``band_norm``, ``tau_norm``, ``rate_ratio`` and ``order``; the distance counts continuation steps:
     ``|dx| / 0.05`` plus the band and ``tau`` distances (:func:`_distance`) over ``log 1.5``. Families whose
     band edges or ``tau`` are more than :data:`NEAR_BAND` times off are not near. ``count`` points per
-    family. ``rate_ratio``, ``order``: of the families looked at (default: the problem's own).
+    family. ``rate_ratio``, ``order``: of the families looked at (default: the problem's own). A family
+    marked ``exact`` serves only the problems of its points (see :data:`EXACT`).
     """
     t = problem.target
     if t.kind not in ("integrator", "lowpass"):
@@ -250,7 +251,11 @@ def warm_starts(problem, count=2, *, rate_ratio=None, order=None):
         d_band, d_tau = _distance(problem, fam)
         if max(d_band, d_tau) > math.log(NEAR_BAND) or problem.band[1] * problem.T > NEAR_TOP * fam["band_norm"][1]:
             continue
+        if fam.get("exact") and not d_band + d_tau < 1e-9:
+            continue
         for p in sorted(fam["points"], key=lambda p: abs(p["x"] - t.order))[:count]:
+            if fam.get("exact") and not abs(p["x"] - t.order) < 1e-9:
+                continue
             dist = abs(p["x"] - t.order) / _R_STEP + (d_band + d_tau) / math.log(_BAND_STEP)
             found.append((dist, {**p, "band_norm": tuple(fam["band_norm"]), "tau_norm": fam["tau_norm"],
                                  "rate_ratio": fam["rate_ratio"], "order": fam["order"]}))
@@ -411,8 +416,8 @@ def _gspo_route(problem, seed, started, progress, warm=None):
 # The FMUs' default band, objective and limit (fractional.cache; the DOB's Q filter: no limit, tau_q / T =
 # 10), and the paper's three bands in the paper's objective (fast-rate, no limit).
 FAMILIES = (
-    # n = 4 is left out: made again with bridging and BFGS, still 1.26x GSPO's J at r = 0.8, and J jumps
-    # 10-100x between neighbours over r = 1.55-1.9
+    # n = 4 (EXACT: made with bridging and BFGS, continued, it reached 1.26x GSPO's J at r = 0.8, and J jumps
+    # 10-100x between neighbours over r = 1.55-1.9)
     ("integrator", None, (1e-3, 0.1), 2, (1, 2, 3), True, 3.0),
     ("integrator", None, (0.05, 0.5), 2, (1, 2, 3, 4), False, None),
     ("integrator", None, (1e-3, 0.05), 2, (1, 2, 3, 4), False, None),
@@ -422,6 +427,7 @@ FAMILIES = (
     # The FMUs' objective at rate ratios 3-8, seeded by fit_fast's neighbour route from rate ratio 2
     ("integrator", None, (1e-3, 0.1), 3, (1, 2), True, 3.0),
     *(("integrator", None, (1e-3, 0.1), m, (1, 2, 3), True, 3.0) for m in range(4, 9)),
+    ("integrator", None, (1e-3, 0.1), 2, (4,), True, 3.0),
     # The FMUs' objective for other input periods (T_in = 0.1, 2.5 and 5 ms on 1-100 Hz)
     *(("integrator", None, band_norm, 2, (1, 2, 3), True, 3.0) for band_norm in ((1e-4, 1e-2), (2.5e-3, 0.25),
                                                                                   (5e-3, 0.5))),
@@ -484,13 +490,19 @@ def regenerate_family(kind, tau_norm, band_norm, m, n, hold_aware, oob, *, progr
                          "points": [{"x": x, "theta": b[0].tolist(), "J": b[1]} for x, b in zip(xs, best)]},
                         reach=5 if m == 2 else 2, progress=progress)
     span = GSPO_EVERY_POINT.get((tuple(band_norm), m, n))
-    return fam if span is None else gspo_points(fam, *span, progress=progress)
+    fam = fam if span is None else gspo_points(fam, *span, progress=progress)
+    return {**fam, "exact": True} if (tuple(band_norm), m, n) in EXACT else fam
 
 
+# Families whose points serve only their own problems (``exact``): order 4 in the FMUs' objective, made by GSPO
+# at every grid point, where continuation lands in poorer basins (measured, against GSPO: off the grid in r,
+# 1.015x at r = 0.62, 1.04x at 0.83, 1.32x at 1.13; across a band, r = 0.37 on 2-80 Hz: 1.43x DE's J).
+# {(band_norm, rate ratio, order)}
+EXACT = {((1e-3, 0.1), 2, 4)}
 # Families where GSPO at every grid point in (lo, hi) found what the seeds and sweeps did not (measured:
 # T_in = 0.1 ms, r = 0.8, J 1.12x GSPO's, 1.000x after; rate ratio 3, r = 1.35: 2.88 to 2.12).
 # {(band_norm, rate ratio, order): (lo, hi)}
-GSPO_EVERY_POINT = {((1e-4, 1e-2), 2, 3): (0.0, 2.0), ((1e-3, 0.1), 3, 3): (1.12, 1.57)}
+GSPO_EVERY_POINT = {((1e-4, 1e-2), 2, 3): (0.0, 2.0), ((1e-3, 0.1), 3, 3): (1.12, 1.57), ((1e-3, 0.1), 2, 4): (0.0, 2.0)}
 
 
 def gspo_points(fam, lo, hi, progress=True):
