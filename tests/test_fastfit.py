@@ -125,7 +125,7 @@ def rate_ratio_2_only(monkeypatch):
 
 @pytest.mark.parametrize("name", ["r0.8 1-100 n3 m5", "r0.8 1-100 n2 m8", "q0.5 tau10ms 1-100 n3 m4"])
 def test_from_rate_ratio_2_the_neighbour_route_is_as_good_as_the_stored_full_gspo(name, rate_ratio_2_only):
-    """Measured: 0.998x, 1.001x and (the DOB's Q part) ...x GSPO's J, in 1-11 s against GSPO's 300, 400, 7 s."""
+    """Measured: 0.998x, 1.001x and (the DOB's Q part) 0.33x GSPO's J, in 4-11 s against GSPO's 300, 400, 7 s."""
     target, band, options = _reference(name)
     assert fastfit.warm_starts(FitProblem(target, band, **options)) == []
     res = fastfit.fit_fast(target, band, **options)

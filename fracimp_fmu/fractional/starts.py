@@ -28,7 +28,8 @@ __all__ = ["hold_cancelling", "map_rate", "order_starts", "rate_starts"]
 HOLD_VARIANTS = tuple(itertools.product(("as-m0", 1), (0.999, 0.99), ("zero", "fill")))
 _FILL_RADIUS = 0.98
 # The slow-rate zeros c added by order_starts, each with its cancelling poles. Measured (J to GSPO's, the
-# FMUs' objective, m = 2, order 3 to 4): ...
+# FMUs' objective, m = 2, order 3 to 4, each start polished): r = 0.8, c = 1.003 2.9x, 0.99 3.6x, the others
+# 17.5x (no better than order 3); r = 0.5, c = 0.5 1.17x, 0 1.17x, -0.5 1.23x, 0.99 8.5x.
 ORDER_ZEROS = (1.003, 0.99, 0.9, 0.5, 0.0, -0.5)
 
 
