@@ -36,7 +36,7 @@ from pathlib import Path
 import numpy as np
 
 from ..progress import Progress
-from .fit import GSPO_DEFAULTS, POLE_MARGIN_DEFAULT, FitProblem, fit_result
+from .fit import GSPO_DEFAULTS, POLE_MARGIN_DEFAULT, FitProblem, fit_multirate, fit_result
 from .gspo import gspo_minimize
 from .metrics import K_DEFAULT
 from .starts import order_starts, rate_starts
@@ -86,7 +86,7 @@ def lm_polish(problem, theta, *, max_iter=200, ftol=1e-12, window=(10, 1e-4), h=
         for _ in range(max_iter):
             step = h * np.maximum(1.0, np.abs(phi))
             batch = problem.from_free(phi + np.diag(step))
-            R = problem.residuals(batch, _near(problem, batch, phi))
+            R = problem.residuals(batch, problem.pole_angles(batch, _centre(problem, phi)))
             nfev += D
             jac = (R - res) / step[:, None]  # (D, n_residuals)
             if not np.all(np.isfinite(jac)):
@@ -137,12 +137,13 @@ def bfgs_polish(problem, theta, *, max_iter=500, gtol=1e-9, h=1e-7):
     phi = problem.to_free(theta)
     D = phi.size
     eye, ts = h * np.eye(D), 2.0 ** np.arange(10, -50, -1)
-    def value_and_gradient(phi):
+    def value_and_gradient(phi, centre):
         batch = problem.from_free(np.vstack([phi, phi + eye, phi - eye]))
-        return problem(batch, _near(problem, batch, phi))
+        return problem(batch, problem.pole_angles(batch, centre))
 
     with np.errstate(all="ignore"):
-        f = value_and_gradient(phi)
+        centre = _centre(problem, phi)
+        f = value_and_gradient(phi, centre)
         nfev = f.size
         if not np.all(np.isfinite(f)):
             return theta, J0, nfev
@@ -154,7 +155,7 @@ def bfgs_polish(problem, theta, *, max_iter=500, gtol=1e-9, h=1e-7):
             if not g @ d < 0:
                 H, d = np.eye(D), -g
             trials = problem.from_free(phi + ts[:, None] * d)
-            Jt = problem(trials, _near(problem, trials, phi))
+            Jt = problem(trials, problem.pole_angles(trials, centre))
             nfev += ts.size
             Jt = np.where(np.isfinite(Jt), Jt, np.inf)
             best = int(np.argmin(Jt))
@@ -167,7 +168,8 @@ def bfgs_polish(problem, theta, *, max_iter=500, gtol=1e-9, h=1e-7):
             if not Jt[best] < J:
                 break
             step = ts[best] * d
-            f = value_and_gradient(phi + step)
+            centre = _centre(problem, phi + step)
+            f = value_and_gradient(phi + step, centre)
             nfev += f.size
             if not np.all(np.isfinite(f)):
                 break
@@ -183,12 +185,10 @@ def bfgs_polish(problem, theta, *, max_iter=500, gtol=1e-9, h=1e-7):
     return (out, J, nfev + 1) if J < J0 else (theta, J0, nfev + 1)
 
 
-def _near(problem, batch, phi):
-    """Pole angles of a finite-difference ``batch`` around the free point ``phi`` (see
-    :meth:`~.fit.FitProblem.pole_angles`), or None where ``J`` needs none."""
-    if not problem.f_out.size:
-        return None
-    return problem.pole_angles(batch, problem.poles(problem.from_free(phi[None, :]))[0])
+def _centre(problem, phi):
+    """The poles of the free point ``phi``, from which :meth:`~.fit.FitProblem.pole_angles` finds those of
+    the points around it; None where ``J`` takes no gain at the poles."""
+    return problem.poles(problem.from_free(phi[None, :]))[0] if problem.f_out.size else None
 
 
 # -- the map of solved problems --------------------------------------------------------------------------
@@ -269,11 +269,10 @@ def neighbour(problem):
     (not at rate ratio 2 itself); or None.
     (A change of rate ratio, :func:`~.starts.rate_starts`, lands nearer the optimum than a change of order.)
     """
-    tried = [(2, problem.n)] if problem.m != 2 else []
-    if problem.m != 2:  # at m = 2 GSPO finds better than a raised order: s^-0.8, order 3 to 4, 2.9x its J
-        tried += [(problem.m, n0) for n0 in range(problem.n - 1, 0, -1)]
-        tried += [(2, n0) for n0 in range(problem.n - 1, 0, -1)]
-    for m0, n0 in tried:
+    if problem.m == 2:  # at m = 2 GSPO finds better than a raised order: s^-0.8, order 3 to 4, 2.9x its J
+        return None
+    lower = range(problem.n - 1, 0, -1)
+    for m0, n0 in [(2, problem.n)] + [(problem.m, n0) for n0 in lower] + [(2, n0) for n0 in lower]:
         near = warm_starts(problem, 1, rate_ratio=m0, order=n0)
         if near:
             return m0, n0, near[0][1]
@@ -281,9 +280,8 @@ def neighbour(problem):
 
 
 def _follow(problem, point, nfev, window=(10, 1e-4), max_iter=200):
-    """Continue a mapped solution to ``problem``'s target and band, at the point's rate ratio and order;
-    returns ``(theta, J, nfev)`` of that problem (``window``, ``max_iter``: of the last polish, see
-    :func:`lm_polish`)."""
+    """Continue a mapped solution (of ``problem``'s rate ratio and order) to ``problem``; returns ``(theta,
+    J, nfev)`` (``window``, ``max_iter``: of the last polish, see :func:`lm_polish`)."""
     t = problem.target
     x0, (b_lo, b_hi), tau0 = point["x"], point["band_norm"], point.get("tau_norm")
     lo, hi = problem.band[0] * problem.T, problem.band[1] * problem.T
@@ -291,9 +289,8 @@ def _follow(problem, point, nfev, window=(10, 1e-4), max_iter=200):
     d_band, d_tau = _distance(problem, point)
     steps = max(1, math.ceil(max(abs(t.order - x0) / _R_STEP, max(d_band, d_tau) / math.log(_BAND_STEP))))
     theta = np.asarray(point["theta"], dtype=float)
-    options = dict(order=point.get("order", problem.n), rate_ratio=point.get("rate_ratio", problem.m), T=problem.T,
-                   hold_aware=problem.hold_aware, K=problem.K, pole_margin=problem.pole_margin,
-                   max_out_of_band_db=problem.max_out_of_band_db)
+    options = dict(order=problem.n, rate_ratio=problem.m, T=problem.T, hold_aware=problem.hold_aware,
+                   K=problem.K, pole_margin=problem.pole_margin, max_out_of_band_db=problem.max_out_of_band_db)
     for i in range(1, steps):
         w = i / steps
         x = x0 + w * (t.order - x0)
@@ -304,9 +301,7 @@ def _follow(problem, point, nfev, window=(10, 1e-4), max_iter=200):
         step = FitProblem(_target(t.kind, x, tau_w, problem.T), band, **options)
         theta, _, n = lm_polish(step, theta, max_iter=15, ftol=1e-6)
         nfev += n
-    same = (options["order"], options["rate_ratio"]) == (problem.n, problem.m)
-    theta, J, n = lm_polish(problem if same else FitProblem(t, problem.band, **options), theta, window=window,
-                            max_iter=max_iter)
+    theta, J, n = lm_polish(problem, theta, window=window, max_iter=max_iter)
     return theta, J, nfev + n
 
 
@@ -377,8 +372,8 @@ def _neighbour_route(problem, m0, n0, point, label, progress):
     ``(theta, J, nfev)``."""
     options = dict(T=problem.T, hold_aware=problem.hold_aware, K=problem.K, pole_margin=problem.pole_margin,
                    max_out_of_band_db=problem.max_out_of_band_db)
-    theta, J, nfev = _follow(problem, point, 0)
     base = FitProblem(problem.target, problem.band, order=n0, rate_ratio=m0, **options)
+    theta, J, nfev = _follow(base, point, 0)
     with Progress(f"{label} from rate ratio {m0}, order {n0}", None, unit="starts", enabled=progress) as shown:
         if m0 != problem.m:
             moved = FitProblem(problem.target, problem.band, order=n0, rate_ratio=problem.m, **options)
@@ -448,8 +443,6 @@ def regenerate_family(kind, tau_norm, band_norm, m, n, hold_aware, oob, *, progr
     At a rate ratio other than 2 the seeds are :func:`fit_fast`'s (its neighbour route from rate ratio 2
     matched or beat the full GSPO at rate ratios 4-8, 20-40x faster), 0.15 apart (0.45 apart, the sweeps
     between them reached 1.23x GSPO's J at m = 6, r = 0.8), and the bridges reach 2 points."""
-    from .fit import fit_multirate
-
     T = 1e-3
     band = (band_norm[0] / T, band_norm[1] / T)
     xs = _grid(kind)
@@ -502,14 +495,13 @@ EXACT = {((1e-3, 0.1), 2, 4)}
 # Families where GSPO at every grid point in (lo, hi) found what the seeds and sweeps did not (measured:
 # T_in = 0.1 ms, r = 0.8, J 1.12x GSPO's, 1.000x after; rate ratio 3, r = 1.35: 2.88 to 2.12).
 # {(band_norm, rate ratio, order): (lo, hi)}
-GSPO_EVERY_POINT = {((1e-4, 1e-2), 2, 3): (0.0, 2.0), ((1e-3, 0.1), 3, 3): (1.12, 1.57), ((1e-3, 0.1), 2, 4): (0.0, 2.0)}
+GSPO_EVERY_POINT = {((1e-4, 1e-2), 2, 3): (0.0, 2.0), ((1e-3, 0.1), 3, 3): (1.12, 1.57),
+                    ((1e-3, 0.1), 2, 4): (0.0, 2.0)}
 
 
 def gspo_points(fam, lo, hi, progress=True):
     """A family with every point whose ``r`` lies in ``(lo, hi)`` replaced by a GSPO fit where that is better
     (:func:`~.fit.fit_multirate`, its full budget). Returns a new dict."""
-    from .fit import fit_multirate
-
     pts = [dict(p) for p in fam["points"]]
     chosen = [p for p in pts if lo < p["x"] < hi]
     with Progress(f"GSPO on the points of {fam['kind']} n={fam['order']} m={fam['rate_ratio']}", len(chosen),
