@@ -76,8 +76,8 @@ def test_raising_the_order_with_a_cancelled_pair_keeps_the_filter(m):
     """Order 2 to 4: a zero 1 - c z^-1 and the m-th roots of c as poles, twice, cancel exactly (x^m = z^-1):
     for c inside the unit circle the same N/A on the whole fast-rate circle."""
     p, p4 = _problem(2, m), _problem(4, m)
-    poles = [0.99, 0.9, 0.5] + [0.7 * np.exp(2j * np.pi * k / (2 * m)) * s for k in range(1, m) for s in (1, -1)]
-    poles = np.array(poles[: 2 * m]) if m > 2 else np.array([0.99, 0.9, 0.5, -0.6])
+    poles = np.array([0.99, 0.9, 0.5, -0.6] + [0.7 * np.exp(s * 1j * np.pi * k / m) for k in range(1, m - 1)
+                                                for s in (1, -1)])  # 2 m poles in conjugate pairs
     theta = _theta(p, [-1.3, 0.4], poles)
     x = np.exp(-1j * np.linspace(0.01, np.pi, 300))  # one fast delay
 
