@@ -13,7 +13,7 @@ from scipy import optimize
 
 from fracimp_fmu.fractional import differentiator, evaluate, frequency_grid, integrator, lowpass, published
 from fracimp_fmu.fractional import fastfit
-from fracimp_fmu.fractional.fit import (FitProblem, fit_multirate, poly_from_reflection,
+from fracimp_fmu.fractional.fit import (FitProblem, default_pole_margin, fit_multirate, poly_from_reflection,
                                         reflection_from_poly)
 from fracimp_fmu.fractional.fit_reference import fit_multirate_de
 from fracimp_fmu.fractional.metrics import log_ratio_errors
@@ -51,6 +51,19 @@ def test_a_reflection_coefficient_outside_the_disc_means_a_root_outside():
         reflection_from_poly(poly_from_reflection(k))
     with pytest.raises(ValueError, match="root on or outside"):
         reflection_from_poly(published.FIG2["b"].filter.den)  # the paper's set (b), |p| = 1.0147
+
+
+@pytest.mark.parametrize("m", [2, 5, 8, 9, 16, 64])
+def test_the_default_margin_keeps_rate_ratio_8s_slowest_pole_above_it(m):
+    """1e-3 on the fast-rate poles up to rate ratio 8; above, the radius rho with rho^m = 0.999^8 (the slowest
+    admissible continuous-time pole -m ln(rho) / T stays 8.0 rad/s at T = 1 ms)."""
+    margin = default_pole_margin(m)
+    if m <= 8:
+        assert margin == 1e-3
+    else:
+        assert (1 - margin) ** m == pytest.approx(0.999**8, rel=1e-13)
+    assert FitProblem(integrator(0.5), BAND_B, rate_ratio=m).pole_margin == margin
+    assert FitProblem(integrator(0.5), BAND_B, rate_ratio=m, pole_margin=0.01).pole_margin == 0.01
 
 
 def test_every_search_point_gives_poles_inside_the_margin():

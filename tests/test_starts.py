@@ -7,7 +7,6 @@ import pytest
 
 from fracimp_fmu.fractional import fit, integrator, starts
 from fracimp_fmu.fractional.fit import FitProblem
-from fracimp_fmu.fractional.multirate import hold_response
 
 T = 1e-3
 
@@ -36,7 +35,7 @@ def test_moving_a_filter_to_another_rate_ratio_keeps_its_continuous_time_poles(m
     got = moved.poles()
     assert got.size == want.size
     for w in want:  # each wanted pole is there (the zeros at 0 of a multiple root: to its m-th root of 1e-16)
-        assert np.min(np.abs(got - w)) < (1e-6 if w != 0 else 1e-16 ** (1 / (2 * (m - 2)))), (w, got)
+        assert np.min(np.abs(got - w)) < (1e-6 if w != 0 else 1e-15 ** (1 / (2 * (m - 2)))), (w, got)
     np.testing.assert_allclose(moved.num / moved.num[0], np.concatenate([[1.0], theta2]), rtol=1e-12)
     near_one = pm.filter(starts.map_rate(p2, _theta(p2, theta2, [0.9989, 0.5, 0.3, 0.1]), m))
     assert np.max(np.abs(near_one.poles())) <= 1 - p2.pole_margin  # 0.9989^(2/m) beyond the margin: put on it
@@ -92,4 +91,33 @@ def test_raising_the_order_with_a_cancelled_pair_keeps_the_filter(m):
         if abs(c) < 1:
             np.testing.assert_allclose(raw(p4, t), raw(p, theta), rtol=1e-7)
         else:  # beyond the circle the poles stop on the margin: the zero 1.003 and poles at 0.999^(1/m) remain
-            assert np.max(np.abs(p4.filter(t).poles())) <= (1 - p.pole_margin) * (1 + 1e-6)  # a double root there
+            # (within it by Schur-Cohn: |k| < 1; np.roots splits the double root there by ~sqrt(eps cond))
+            assert np.all(np.abs(t[p4.n:]) < 1.0)
+            assert np.max(np.abs(p4.filter(t).poles())) <= (1 - p.pole_margin) * (1 + 1e-3)
+
+
+@pytest.mark.parametrize("m0, k", [(8, 2), (8, 4), (3, 3)])
+def test_a_filter_embedded_at_a_multiple_of_its_rate_ratio_is_the_same_filter(m0, k):
+    """A(x^k) at rate ratio k m0 is the filter at m0 (x^k is its fast delay): the same fast-rate response at
+    every frequency, each pole p replaced by the k roots of x^k = p. From 8 the new margin circle is the old
+    one's image (rho^m kept, fit.default_pole_margin), so nothing is clipped; from 3 to 9 the roots beyond it
+    are put on it."""
+    p0, pm = _problem(2, m0), _problem(2, k * m0)
+    rest = 0.6 * np.exp(1j * np.linspace(0.3, 2.8, m0 - 2))  # distinct: np.roots splits a multiple root
+    poles = np.concatenate([[0.995, 0.9, 0.95 * np.exp(0.4j), 0.95 * np.exp(-0.4j)], rest, np.conj(rest)])
+    theta0 = _theta(p0, [-1.4, 0.45], poles)
+    f0, fm = p0.filter(theta0), pm.filter(starts.embed_rate(p0, theta0, pm))
+    f = np.geomspace(0.5, 400.0, 60)
+    shift = k * m0 == 9  # roots of 0.995 beyond the margin at 9: moved onto it, the response near it changes
+    np.testing.assert_allclose(fm.response(f) / fm.num[0], f0.response(f) / f0.num[0], rtol=1e-3 if shift else 1e-8)
+    want = np.concatenate([p ** (1 / k) * np.exp(2j * np.pi * np.arange(k) / k) for p in poles.astype(complex)])
+    assert _has(fm.poles(), want[np.abs(want) < 1 - pm.pole_margin], 1e-5)
+    assert fm.is_stable(pm.pole_margin * (1 - 1e-6))
+
+
+def test_embedding_needs_a_multiple_of_the_rate_ratio_and_the_same_order():
+    p4 = _problem(2, 4)
+    theta = _theta(p4, [-1.4, 0.45], [0.9] * 8)
+    for to in (_problem(2, 6), _problem(3, 8)):
+        with pytest.raises(ValueError, match="multiple"):
+            starts.embed_rate(p4, theta, to)

@@ -36,10 +36,10 @@ from pathlib import Path
 import numpy as np
 
 from ..progress import Progress
-from .fit import GSPO_DEFAULTS, POLE_MARGIN_DEFAULT, FitProblem, fit_multirate, fit_result
+from .fit import GSPO_DEFAULTS, MARGIN_RATE_RATIO, FitProblem, default_pole_margin, fit_multirate, fit_result
 from .gspo import gspo_minimize
 from .metrics import K_DEFAULT
-from .starts import order_starts, rate_starts
+from .starts import by_hold_zero, embed_rate, order_starts, rate_starts
 from .targets import integrator, lowpass
 
 __all__ = ["MAP_PATH", "bfgs_polish", "fit_fast", "lm_polish", "neighbour", "warm_starts"]
@@ -74,7 +74,7 @@ def lm_polish(problem, theta, *, max_iter=200, ftol=1e-12, window=(10, 1e-4), h=
     """
     theta = np.asarray(theta, dtype=float)
     J0 = float(problem(theta[None, :])[0])
-    phi = problem.to_free(theta)
+    phi = _to_free(problem, theta, J0)
     D = phi.size
     res = problem.residuals(problem.from_free(phi[None, :]))[0]
     J, nfev, lam = float(res @ res), 2, 1e-3
@@ -134,7 +134,7 @@ def bfgs_polish(problem, theta, *, max_iter=500, gtol=1e-9, h=1e-7):
     """
     theta = np.asarray(theta, dtype=float)
     J0 = float(problem(theta[None, :])[0])
-    phi = problem.to_free(theta)
+    phi = _to_free(problem, theta, J0)
     D = phi.size
     eye, ts = h * np.eye(D), 2.0 ** np.arange(10, -50, -1)
     def value_and_gradient(phi, centre):
@@ -183,6 +183,18 @@ def bfgs_polish(problem, theta, *, max_iter=500, gtol=1e-9, h=1e-7):
     out = problem.from_free(phi)
     J = float(problem(out[None, :])[0])  # alone: a row's J in a batch differs in the last digits
     return (out, J, nfev + 1) if J < J0 else (theta, J0, nfev + 1)
+
+
+def _to_free(problem, theta, J):
+    """``problem.to_free(theta)`` with the reflection coefficients kept off ``|k| = 1`` by the largest of
+    1e-6, 1e-9, 1e-12 that leaves ``J`` (``theta``'s) within 1e-9 of itself: a large clip leaves the polish
+    a slope to move a pole back inward from the margin circle, but with many poles on it, it moves them
+    (measured: rate ratio 11, order 3, 33 poles, J = 5.8 became 170 at 1e-6, and the polish could not start)."""
+    for clip in (1e-6, 1e-9):
+        phi = problem.to_free(theta, clip)
+        if problem(problem.from_free(phi[None, :]))[0] <= J * (1 + 1e-9):
+            return phi
+    return problem.to_free(theta, 1e-12)
 
 
 def _centre(problem, phi):
@@ -264,15 +276,17 @@ def warm_starts(problem, count=2, *, rate_ratio=None, order=None):
 
 def neighbour(problem):
     """Where no family of ``problem``'s own is near, the nearest solved neighbour: ``(rate ratio, order,
-    point)`` of the nearest point of the first near family among those at rate ratio 2 and the problem's
-    order, at the problem's rate ratio and a lower order (highest first), at rate ratio 2 and a lower order
-    (not at rate ratio 2 itself); or None.
+    point)`` of the nearest point of the first near family among those at rate ratio 8 and the problem's
+    order (for a rate ratio above 8: :func:`~.starts.embed_rate`, :func:`~.starts.by_hold_zero`), at rate
+    ratio 2 and the problem's order, at the problem's rate ratio and a lower order (highest first), at rate
+    ratio 2 and a lower order (not at rate ratio 2 itself); or None.
     (A change of rate ratio, :func:`~.starts.rate_starts`, lands nearer the optimum than a change of order.)
     """
     if problem.m == 2:  # at m = 2 GSPO finds better than a raised order: s^-0.8, order 3 to 4, 2.9x its J
         return None
     lower = range(problem.n - 1, 0, -1)
-    for m0, n0 in [(2, problem.n)] + [(problem.m, n0) for n0 in lower] + [(2, n0) for n0 in lower]:
+    above = [(MARGIN_RATE_RATIO, problem.n)] if problem.m > MARGIN_RATE_RATIO else []
+    for m0, n0 in above + [(2, problem.n)] + [(problem.m, n0) for n0 in lower] + [(2, n0) for n0 in lower]:
         near = warm_starts(problem, 1, rate_ratio=m0, order=n0)
         if near:
             return m0, n0, near[0][1]
@@ -326,7 +340,7 @@ def _best_of(problem, starts, shown):
 
 
 def fit_fast(target, band, *, order=1, rate_ratio=2, T=1e-3, seed=0, hold_aware=False, K=K_DEFAULT,
-             pole_margin=POLE_MARGIN_DEFAULT, max_out_of_band_db=None, starts=2, progress=False):
+             pole_margin=None, max_out_of_band_db=None, starts=2, progress=False):
     """Fit like :func:`~.fit.fit_multirate`, from the map's warm starts where they are near (see module doc).
 
     Parameters are those of :func:`~.fit.fit_multirate`; ``starts`` is the number of nearest mapped
@@ -367,17 +381,25 @@ def fit_fast(target, band, *, order=1, rate_ratio=2, T=1e-3, seed=0, hold_aware=
 
 def _neighbour_route(problem, m0, n0, point, label, progress):
     """From the solved ``point`` of the family at rate ratio ``m0`` and order ``n0``: followed to the problem's
-    target and band there, moved to the problem's rate ratio (:func:`~.starts.rate_starts`, each polished,
-    the best kept), then raised to its order (:func:`~.starts.order_starts`, the same); returns
-    ``(theta, J, nfev)``."""
-    options = dict(T=problem.T, hold_aware=problem.hold_aware, K=problem.K, pole_margin=problem.pole_margin,
+    target and band there, moved to the problem's rate ratio (from 8 to above it, :func:`~.starts.embed_rate`
+    or :func:`~.starts.by_hold_zero`; else :func:`~.starts.rate_starts`, each polished, the best kept), then
+    raised to its order (:func:`~.starts.order_starts`, the same); returns ``(theta, J, nfev)``. The point
+    is followed inside the family's margin (the default at ``m0``) unless ``problem`` has its own."""
+    options = dict(T=problem.T, hold_aware=problem.hold_aware, K=problem.K,
                    max_out_of_band_db=problem.max_out_of_band_db)
-    base = FitProblem(problem.target, problem.band, order=n0, rate_ratio=m0, **options)
+    own_margin = problem.pole_margin != default_pole_margin(problem.m)
+    margin = problem.pole_margin if own_margin else default_pole_margin(m0)  # the user's, else the family's
+    base = FitProblem(problem.target, problem.band, order=n0, rate_ratio=m0, pole_margin=margin, **options)
     theta, J, nfev = _follow(base, point, 0)
     with Progress(f"{label} from rate ratio {m0}, order {n0}", None, unit="starts", enabled=progress) as shown:
         if m0 != problem.m:
-            moved = FitProblem(problem.target, problem.band, order=n0, rate_ratio=problem.m, **options)
-            (theta, J), n = _best_of(moved, rate_starts(base, theta, problem.m), shown)
+            moved = FitProblem(problem.target, problem.band, order=n0, rate_ratio=problem.m,
+                               pole_margin=problem.pole_margin, **options)
+            if m0 == MARGIN_RATE_RATIO < problem.m:
+                starts = [(embed_rate if problem.m % m0 == 0 else by_hold_zero)(base, theta, moved)]
+            else:
+                starts = rate_starts(base, theta, problem.m)
+            (theta, J), n = _best_of(moved, starts, shown)
             nfev, base = nfev + n, moved
         if n0 != problem.n:
             (theta, J), n = _best_of(problem, order_starts(base, theta, problem.n), shown)

@@ -34,9 +34,13 @@ from .multirate import MultirateFilter, check_rate, hold_response
 from .targets import Target
 
 __all__ = ["FitProblem", "FitResult", "finish_fit", "fit_multirate", "fit_result", "polish",
-           "poly_from_reflection", "reflection_from_poly", "POLE_MARGIN_DEFAULT", "GSPO_DEFAULTS"]
+           "poly_from_reflection", "reflection_from_poly", "POLE_MARGIN_DEFAULT", "GSPO_DEFAULTS",
+           "default_pole_margin"]
 
 POLE_MARGIN_DEFAULT = 1e-3
+# The rate ratio up to which the default margin is POLE_MARGIN_DEFAULT on the fast-rate poles (see
+# default_pole_margin).
+MARGIN_RATE_RATIO = 8
 _W_GAIN, _W_PHASE = 20.0 / np.log(10.0), 180.0 / np.pi  # d(e_g)/d(ln|.|) [dB], d(e_p)/d(angle) [deg]
 _GAUSS_NEWTON_STEPS = 1
 # GSPO settings of the fit (tuned with bench/fit.py). Per search dimension: 20 particles and 150
@@ -77,6 +81,22 @@ def reflection_from_poly(a):
     return k
 
 
+def default_pole_margin(rate_ratio):
+    """The pole margin of a fit at rate ratio ``m`` when none is given.
+
+    :data:`POLE_MARGIN_DEFAULT` up to ``m = 8``; above, ``1 - (1 - 1e-3)^(8/m)``. A margin on the fast-rate
+    poles bounds the slowest continuous-time pole at ``-m ln(1 - margin) / T`` (8 rad/s at ``m = 8``,
+    ``T`` = 1 ms), and the optimum of an integrator's fit lies against it: with 1e-3 at every ``m`` the
+    order-3 fit of ``1/s^0.8`` on 1-100 Hz (the FMUs' objective) reaches ``J`` = 5.09 at ``m = 8`` but 50 at
+    16, 5.31 with this margin. Above 8 the margin therefore keeps ``m = 8``'s bound in continuous time
+    (``rho^m`` fixed), where a fit at ``m = 8 k`` is exactly one at 8 with the denominator in ``x^k``.
+    """
+    m = integer_at_least("rate_ratio", rate_ratio, 1)
+    if m <= MARGIN_RATE_RATIO:
+        return POLE_MARGIN_DEFAULT
+    return float(-np.expm1(MARGIN_RATE_RATIO / m * np.log1p(-POLE_MARGIN_DEFAULT)))
+
+
 def _roots_of(den):
     """Roots of every row of monic denominators ``den`` (P, d + 1), through companion matrices (one batched
     eigenvalue call): the fast-rate poles of ``1/A`` in ``z^(1/m)``."""
@@ -115,14 +135,14 @@ class FitProblem:
     """
 
     def __init__(self, target, band, *, order=1, rate_ratio=2, T=1e-3, hold_aware=False, K=K_DEFAULT,
-                 pole_margin=POLE_MARGIN_DEFAULT, max_out_of_band_db=None):
+                 pole_margin=None, max_out_of_band_db=None):
         if not isinstance(target, Target):
             raise ValueError(f"target = {target!r} must be a Target (integrator, differentiator, lowpass)")
         n = integer_at_least("order", order, 1)
         T, m = check_rate(T, rate_ratio)
         m = integer_at_least("rate_ratio", m, 2)  # a multirate fit: m = 1 is not one
         self.band = check_band(band, T, m)
-        pole_margin = in_range("pole_margin", pole_margin, 0.0, 1.0)
+        pole_margin = default_pole_margin(m) if pole_margin is None else in_range("pole_margin", pole_margin, 0.0, 1.0)
         self.f_hz = frequency_grid(self.band, K)
         self.target, self.n, self.m, self.T, self.K = target, n, m, T, int(K)
         self.hold_aware, self.pole_margin = bool(hold_aware), float(pole_margin)
@@ -378,11 +398,12 @@ class FitProblem:
         return evaluate(lambda f: filt.response(f, hold_aware=hold), self.target, self.band, self.K)
 
     # -- the unconstrained space of the local polish -------------------------------------------------
-    def to_free(self, theta):
+    def to_free(self, theta, clip=1e-6):
         # |k| = 1 (a pole on the margin circle, the search box edge) would give an infinite u; 1 - 1e-6
-        # changes J by nothing visible yet leaves tanh a slope for the polish to move it back inward.
+        # changes J by nothing visible at low m n yet leaves tanh a slope for the polish to move it back
+        # inward (at m n = 33 it can change J 30-fold: fastfit takes a smaller clip there).
         phi = np.array(theta, dtype=float)
-        phi[self.n :] = np.arctanh(np.clip(phi[self.n :], -1.0 + 1e-6, 1.0 - 1e-6))
+        phi[self.n :] = np.arctanh(np.clip(phi[self.n :], -1.0 + clip, 1.0 - clip))
         return phi
 
     def from_free(self, phi):
@@ -526,7 +547,7 @@ def fit_result(problem, theta, *, method, seed, nfev, started, J_search):
 
 
 def fit_multirate(target, band, *, order=1, rate_ratio=2, T=1e-3, seed=0, hold_aware=False, K=K_DEFAULT,
-                  pole_margin=POLE_MARGIN_DEFAULT, max_out_of_band_db=None, progress=False, **gspo_options):
+                  pole_margin=None, max_out_of_band_db=None, progress=False, **gspo_options):
     """Fit a multirate filter of order ``n`` to ``target`` on ``band`` with GSPO, then polish.
 
     Parameters
@@ -547,8 +568,9 @@ def fit_multirate(target, band, *, order=1, rate_ratio=2, T=1e-3, seed=0, hold_a
         Fit ``hold * f`` (the response the real multirate system has) instead of the fast-rate LTI ``f``.
     K : int
         Number of log-spaced grid frequencies.
-    pole_margin : float
-        Every fast-rate pole lies within radius ``1 - pole_margin``.
+    pole_margin : float, optional
+        Every fast-rate pole lies within radius ``1 - pole_margin``, ``0 < pole_margin < 1``. Default:
+        :func:`default_pole_margin` (1e-3 up to ``rate_ratio`` = 8).
     max_out_of_band_db : float, optional
         Between the band's top and the fast Nyquist the gain may exceed the target's by this much [dB],
         checked at ``K`` log-spaced points and at the frequency of every pole up there (where a lightly

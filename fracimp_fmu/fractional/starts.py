@@ -1,7 +1,9 @@
 """Starting points for a multirate fit made from the solution of a neighbouring problem.
 
 A fit at rate ratio ``m`` or order ``n`` that no mapped family serves starts from a solved problem at
-another rate ratio (:func:`rate_starts`) or a lower order (:func:`order_starts`): its poles and zeros are
+another rate ratio (:func:`rate_starts`; above 8 from 8: :func:`embed_rate` to its multiples,
+:func:`by_hold_zero` to the others) or a lower order
+(:func:`order_starts`): its poles and zeros are
 placed where the new problem's optimum has them, then a local polish (:mod:`.fastfit`) finishes. Each
 start is a point ``theta`` of :class:`~.fit.FitProblem` (numerator ``b``, reflection coefficients ``k``).
 
@@ -20,7 +22,7 @@ import itertools
 
 import numpy as np
 
-__all__ = ["hold_cancelling", "map_rate", "order_starts", "rate_starts"]
+__all__ = ["by_hold_zero", "embed_rate", "hold_cancelling", "map_rate", "order_starts", "rate_starts"]
 
 # Variants of hold_cancelling tried by rate_starts: (poles per hold zero: as at m0 or one, radius in the
 # margin circle, the rest at 0 or near the hold zeros too). Measured on the stored GSPO fits (J to GSPO's):
@@ -40,8 +42,23 @@ def _poles(problem, theta):
 def _theta(problem, b, poles):
     """``theta`` of ``problem`` with normalised numerator ``b`` and the fast-rate ``poles`` (each within the
     margin circle)."""
-    a = np.poly(np.asarray(poles, dtype=complex) / (1.0 - problem.pole_margin)).real
+    a = _monic_from_roots(np.asarray(poles, dtype=complex) / (1.0 - problem.pole_margin))
     return np.concatenate([np.asarray(b, dtype=float), _reflection_near_the_circle(a)])
+
+
+def _monic_from_roots(roots):
+    """``[1, a_1, ..., a_N]`` of ``prod(1 - p y)`` over ``roots`` (closed under conjugation), from its values
+    at the ``2^k >= N + 1`` roots of unity (one inverse FFT). ``np.poly`` multiplies the factors one by one:
+    with ``N`` roots near the unit circle its partial products reach ``2^N`` and the rounding errors with
+    them (measured, 33 poles at rate ratio 11: the in-band denominator 9 % off, a start's J 1583 instead of
+    5.8); on the circle this product stays near 1. Roots at 0 add exact zeros at the end."""
+    nonzero = roots[roots != 0]
+    d = nonzero.size
+    size = 1 << d.bit_length()
+    y = np.exp(2j * np.pi * np.arange(size) / size)
+    values = np.prod(1.0 - nonzero[:, None] * y[None, :], axis=0)
+    a = np.fft.fft(values).real[: d + 1] / size
+    return np.concatenate([a / a[0], np.zeros(roots.size - d)])
 
 
 def map_rate(problem, theta, m, flip=False):
@@ -121,6 +138,67 @@ def rate_starts(problem, theta, m):
     starts = [map_rate(problem, theta, m, flip) for flip in (False, True)]
     starts += [hold_cancelling(problem, theta, m, per_zero=c, radius=r, rest=f) for c, r, f in HOLD_VARIANTS]
     return _distinct(starts)
+
+
+def embed_rate(problem, theta, to):
+    """The point ``theta`` of ``problem`` (rate ratio ``m0``) as a point of the problem ``to`` at a multiple
+    ``m = k m0`` of its rate ratio (the same order): the denominator ``A(x^k)``, the same numerator.
+
+    With ``x = z^(-1/m)``, ``x^k`` is ``problem``'s fast delay, so the filter is the same one; only the hold
+    differs, by ``(1 + x + ... + x^(k-1))/k`` (a lag of ``(k - 1) T / (2 m)``, which the polish takes up).
+    Each pole ``p`` gives the ``k`` roots of ``x^k = p``: the slow poles stay where they were in
+    continuous time, the others land on the new hold's zeros, as in the full GSPO fits. Their radius
+    ``|p|^(1/k)`` is on ``to``'s margin circle where ``|p|`` is on ``problem``'s and ``to`` keeps ``rho^m``
+    (:func:`~.fit.default_pole_margin` above rate ratio 8); beyond it they are put on it. Measured (order 3,
+    ``1/s^0.8``, the FMUs' objective): from 8 to 16, J = 5.31 at the start and after the polish.
+    """
+    m0, m = problem.m, to.m
+    if m % m0 or problem.n != to.n:
+        raise ValueError(f"rate_ratio {m} is not a multiple of {m0} at the same order ({to.n} against {problem.n})")
+    k = m // m0
+    roots = np.exp(2j * np.pi * np.arange(k) / k)
+    poles = np.concatenate([complex(p) ** (1.0 / k) * roots for p in _poles(problem, theta)])
+    return _theta(to, np.asarray(theta, dtype=float)[: problem.n], _inside(to, poles))
+
+
+def by_hold_zero(problem, theta, to):
+    """The point ``theta`` of ``problem`` (rate ratio ``m0``) moved to the problem ``to`` at another rate ratio
+    ``m`` (the same order), each pole with the hold zero it sits at.
+
+    A pole ``|p| exp(i (2 pi k / m0 + d))`` belongs to the hold zero ``k`` nearest its angle (``k = 0``: the
+    slow poles). At ``m`` it becomes ``|p|^(m0/m) exp(i (2 pi j / m + d m0 / m))``: the same continuous-time
+    damping and offset from the zero, at the zero ``j``. The slow poles stay at ``j = 0``; the zero ``j``
+    of ``to`` (``0 < j < m/2``) takes the poles of the ``m0`` zero nearest ``j m0 / m`` among ``0 < k < m0/2``
+    (``-j`` their conjugates), the real zero ``-1`` (even ``m``) those of ``-1`` at an even ``m0``. The zeros
+    farthest from the band give up poles until the degree ``m n`` fits; the rest sit at 0. Measured (order
+    3, ``1/s^0.8``, the FMUs' objective, from 8, polished): J = 5.2-5.8 at ``m`` = 9 to 13 in about a second,
+    against 5.6-11.6 in 12 s from rate ratio 2 (:func:`rate_starts`).
+    """
+    m0, m, n = problem.m, to.m, to.n
+    if problem.n != n:
+        raise ValueError(f"order {n} differs from the neighbour's {problem.n}")
+    poles = _poles(problem, theta)
+    spacing = 2 * np.pi / m0
+    k = np.round(np.angle(poles) / spacing).astype(int)
+    offset, radius = np.angle(poles) - k * spacing, np.abs(poles)
+
+    def moved(sel, j):
+        return radius[sel] ** (m0 / m) * np.exp(1j * (2 * np.pi * j / m + offset[sel] * m0 / m))
+
+    sources = [q for q in range(1, m0) if 2 * q < m0]
+    pairs = []
+    for j in range(1, (m + 1) // 2):
+        q = min(sources, key=lambda q: abs(q - j * m0 / m))
+        pairs.append([moved(k == q, j), moved(k == -q, -j)])
+    minus = moved(np.abs(k) == m0 // 2, m // 2) if m % 2 == 0 and m0 % 2 == 0 else np.empty(0, complex)
+    core = moved(k == 0, 0)
+    budget = m * n - core.size - minus.size
+    while sum(2 * len(up) for up, _ in pairs) > budget:
+        far = next(pair for pair in reversed(pairs) if len(pair[0]))
+        far[0], far[1] = far[0][:-1], far[1][:-1]
+    placed = np.concatenate([core, minus] + [np.concatenate(pair) for pair in pairs])
+    placed = np.concatenate([placed, np.zeros(max(0, m * n - placed.size))])[: m * n]
+    return _theta(to, np.asarray(theta, dtype=float)[:n], _inside(to, placed))
 
 
 def order_starts(problem, theta, n):
