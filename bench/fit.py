@@ -89,7 +89,7 @@ REFERENCES = {
     "r0.5 1-100 n3 m6": ("integrator", 0.5, None, (1.0, 100.0), 3, 6, 1e-3),
     # beyond the map's rate ratios (fitted from a divisor's family, or from rate ratio 2 at a prime)
     **{f"r0.8 1-100 n{n} m{m}": ("integrator", 0.8, None, (1.0, 100.0), n, m, 1e-3)
-       for n, m in ((1, 11), (1, 12), (1, 16), (2, 10), (3, 9))},
+       for n, m in ((1, 11), (1, 12), (1, 16), (2, 10), (2, 11), (2, 16), (3, 9))},
 }
 
 

@@ -94,7 +94,7 @@ def test_without_a_near_warm_start_the_route_is_gspo():
 # Full GSPO fits of problems beyond the m = 2 map's first families, made once (slow) by
 # `python bench/fit.py --references tests/data/fit_references.json`: the independent truth here.
 REFERENCES = json.loads((Path(__file__).parent / "data" / "fit_references.json").read_text())["problems"]
-SERVED = ["r0.8 1-100 n3 m3", "r0.37 2-80 n3 m3",  # the map's families at m = 3 to 8 (r = 1.33, m = 3: 1.051x)
+SERVED = ["r0.8 1-100 n3 m3", "r0.37 2-80 n3 m3", "r1.33 1-100 n3 m3",  # the map's families at m = 3 to 8
           "r0.8 1-100 n3 m4", "r0.6 1-100 n3 m4", "r0.8 1-100 n2 m4", "r0.8 1-100 n2 m3", "r1.3 1-100 n2 m5",
           "r0.8 1-100 n2 m6", "r0.8 1-100 n1 m7", "r0.8 1-100 n1 m8", "r0.8 1-100 n3 m5", "r0.8 1-100 n3 m6",
           "r0.8 1-100 n3 m7", "r0.8 1-100 n3 m8", "r0.5 1-100 n3 m6",
@@ -148,7 +148,7 @@ def test_at_a_multiple_of_8_the_fit_starts_from_rate_ratio_8_embedded():
     assert res.errors.J <= 1.1 * REFERENCES["r0.8 1-100 n3 m8"]["J"], res.errors.J
 
 
-BEYOND = ["r0.8 1-100 n1 m11", "r0.8 1-100 n1 m12", "r0.8 1-100 n1 m16"]
+BEYOND = ["r0.8 1-100 n1 m11", "r0.8 1-100 n1 m12", "r0.8 1-100 n1 m16", "r0.8 1-100 n2 m10"]
 
 
 @pytest.mark.parametrize("name", BEYOND)
