@@ -60,7 +60,7 @@ OTHER = {"r0.8 1-100": (0.8, (1.0, 100.0), True, OUT_OF_BAND_DB),
 STARTUP = {"r": 0.8, "f_high": 80.0}
 # Cold start-ups beyond the m = 2 map's first families (FractionalImpedance, r = 0.8, order 3 unless said):
 # other rate ratios (3-8 mapped, 16 beyond the map), another input period, order 4.
-STARTUP_OFF_MAP = {**{f"cold rate_ratio {m}": {"r": 0.8, "rate_ratio": m} for m in (3, 4, 5, 8, 16)},
+STARTUP_OFF_MAP = {**{f"cold rate_ratio {m}": {"r": 0.8, "rate_ratio": m} for m in (3, 4, 5, 8, 11, 16, 32)},
                    "cold T_in 5 ms": {"r": 0.8, "T_in": 5e-3, "f_d": 50.0}, "cold order 4": {"r": 0.8, "order": 4},
                    "cold order 4, rate_ratio 4": {"r": 0.8, "order": 4, "rate_ratio": 4}}
 REFERENCES_PATH = HERE.parent / "tests" / "data" / "fit_references.json"

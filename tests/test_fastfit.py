@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from fracimp_fmu.fractional import differentiator, integrator, lowpass
-from fracimp_fmu.fractional import fastfit
+from fracimp_fmu.fractional import fastfit, starts
 from fracimp_fmu.fractional.fit import FitProblem, fit_multirate
 
 
@@ -146,6 +146,21 @@ def test_at_a_multiple_of_8_the_fit_starts_from_rate_ratio_8_embedded():
     assert res.method == "neighbour" and res.filter.is_stable(res.pole_margin) and res.filter.rate_ratio == 16
     assert res.pole_margin == pytest.approx(5e-4, rel=1e-3)
     assert res.errors.J <= 1.1 * REFERENCES["r0.8 1-100 n3 m8"]["J"], res.errors.J
+
+
+def test_the_polish_starts_where_it_is_told_with_many_poles_on_the_margin():
+    """At rate ratio 11 the start from rate ratio 8 has most of its 33 poles on the margin circle: clipping every
+    |k| to 1 - 1e-6 (FitProblem.to_free's default) changes its J 30-fold (measured 5.8 to 170), so the polishes
+    clip only as far as J allows."""
+    options = dict(order=3, T=1e-3, hold_aware=True, max_out_of_band_db=3.0)
+    base = FitProblem(integrator(0.8), (1.0, 100.0), rate_ratio=8, **options)
+    to = FitProblem(integrator(0.8), (1.0, 100.0), rate_ratio=11, **options)
+    theta = starts.by_hold_zero(base, np.asarray(fastfit.warm_starts(base)[0][1]["theta"]), to)
+    J = to(theta[None])[0]
+    assert to(to.from_free(to.to_free(theta)[None]))[0] > 10 * J
+    assert to(to.from_free(fastfit._to_free(to, theta, J)[None]))[0] == pytest.approx(J, rel=1e-6)
+    out, J_out, _ = fastfit.lm_polish(to, theta)
+    assert J_out < J
 
 
 BEYOND = ["r0.8 1-100 n1 m11", "r0.8 1-100 n1 m12", "r0.8 1-100 n1 m16", "r0.8 1-100 n2 m10"]

@@ -121,3 +121,18 @@ def test_embedding_needs_a_multiple_of_the_rate_ratio_and_the_same_order():
     for to in (_problem(2, 6), _problem(3, 8)):
         with pytest.raises(ValueError, match="multiple"):
             starts.embed_rate(p4, theta, to)
+
+
+def test_denominators_from_many_roots_near_the_circle_keep_their_in_band_values():
+    """34 roots as a fit at rate ratio 11 has them (four slow ones near 1, three at each zero of the hold, on
+    radius 0.9993): the polynomial starts.py builds evaluates in the band as the product of its factors does
+    (the independent truth), where np.poly's coefficients, built factor by factor, do not."""
+    angles = 2 * np.pi * np.arange(1, 6) / 11
+    upper = np.concatenate([0.9993 * np.exp(1j * (angles + d)) for d in (-0.02, 0.0, 0.02)])
+    roots = np.concatenate([[0.9993, 0.9992, 0.9991, 0.9038], upper, np.conj(upper)])
+    x = np.exp(-1j * 2 * np.pi * np.geomspace(1.0, 100.0, 50) * T / 11)
+    exact = np.prod(1.0 - roots[:, None] * x[None, :], axis=0)
+    ours = np.polyval(starts._monic_from_roots(roots)[::-1], x)
+    assert np.max(np.abs(ours / exact - 1)) < 1e-6  # measured 1.5e-8
+    assert np.max(np.abs(np.polyval(np.poly(roots).real[::-1], x) / exact - 1)) > 1e-4  # measured 8.6e-4
+    assert starts._monic_from_roots(np.zeros(3, complex)).tolist() == [1.0, 0.0, 0.0, 0.0]

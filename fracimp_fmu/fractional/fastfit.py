@@ -186,10 +186,11 @@ def bfgs_polish(problem, theta, *, max_iter=500, gtol=1e-9, h=1e-7):
 
 
 def _to_free(problem, theta, J):
-    """``problem.to_free(theta)`` with the reflection coefficients kept off ``|k| = 1`` by the largest of
-    1e-6, 1e-9, 1e-12 that leaves ``J`` (``theta``'s) within 1e-9 of itself: a large clip leaves the polish
-    a slope to move a pole back inward from the margin circle, but with many poles on it, it moves them
-    (measured: rate ratio 11, order 3, 33 poles, J = 5.8 became 170 at 1e-6, and the polish could not start)."""
+    """``problem.to_free(theta)`` with the reflection coefficients kept off ``|k| = 1`` by 1e-6 or 1e-9, the
+    larger that leaves ``J`` (``theta``'s) within 1e-9 of itself, else by 1e-12: a large clip leaves the
+    polish a slope to move a pole back inward from the margin circle, but with many poles on it, it moves
+    them (measured: rate ratio 11, order 3, 33 poles, J = 5.8 became 170 at 1e-6, and the polish could not
+    start; at 1e-12 J moved by 1.3e-7 of itself)."""
     for clip in (1e-6, 1e-9):
         phi = problem.to_free(theta, clip)
         if problem(problem.from_free(phi[None, :]))[0] <= J * (1 + 1e-9):
@@ -448,6 +449,8 @@ FAMILIES = (
     # The FMUs' objective for other input periods (T_in = 0.1, 2.5 and 5 ms on 1-100 Hz)
     *(("integrator", None, band_norm, 2, (1, 2, 3), True, 3.0) for band_norm in ((1e-4, 1e-2), (2.5e-3, 0.25),
                                                                                   (5e-3, 0.5))),
+    # A wide band, 0.5-150 Hz at T_in = 1 ms (continued from 1-100 Hz, r = 1.33 landed at 2x GSPO's J)
+    ("integrator", None, (5e-4, 0.15), 2, (1, 2, 3), True, 3.0),
 )
 
 
