@@ -163,13 +163,14 @@ def test_the_polish_starts_where_it_is_told_with_many_poles_on_the_margin():
     assert J_out < J
 
 
-BEYOND = ["r0.8 1-100 n1 m11", "r0.8 1-100 n1 m12", "r0.8 1-100 n1 m16", "r0.8 1-100 n2 m10"]
+BEYOND = ["r0.8 1-100 n1 m11", "r0.8 1-100 n1 m12", "r0.8 1-100 n1 m16", "r0.8 1-100 n2 m10",
+          "r0.8 1-100 n2 m11", "r0.8 1-100 n3 m9"]
 
 
 @pytest.mark.parametrize("name", BEYOND)
 def test_beyond_rate_ratio_8_the_neighbour_route_is_as_good_as_the_stored_full_gspo(name):
-    """From rate ratio 8 (by_hold_zero; embedded at 16). Measured: 1.000x GSPO's J at order 1 in 0.1-0.2 s
-    against GSPO's 12-56 s."""
+    """From rate ratio 8 (by_hold_zero; embedded at 16). Measured, J against GSPO's: order 1 1.000-1.0005x,
+    order 2 at 10 and 11 0.9998x and 1.041x, order 3 at 9 1.042x, each in 0.1-0.2 s against GSPO's 12-1326 s."""
     target, band, options = _reference(name)
     res = fastfit.fit_fast(target, band, **options)
     assert res.method == "neighbour" and res.filter.is_stable()
