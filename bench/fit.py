@@ -87,7 +87,10 @@ REFERENCES = {
     **{f"r0.8 1-100 n{n} m{m}": ("integrator", 0.8, None, (1.0, 100.0), n, m, 1e-3)
        for n, m in ((1, 3), (1, 5), (1, 7), (1, 8), (2, 6), (2, 8), (3, 5), (3, 6), (3, 7), (3, 8))},
     "r0.5 1-100 n3 m6": ("integrator", 0.5, None, (1.0, 100.0), 3, 6, 1e-3),
-    # beyond the map's rate ratios (fitted from a divisor's family, or from rate ratio 2 at a prime)
+    # order 4 off the grid of its family's points, a wide band
+    **{f"r{r} 1-100 n4 m2": ("integrator", r, None, (1.0, 100.0), 4, 2, 1e-3) for r in (0.62, 0.83, 1.13)},
+    **{f"r1.33 0.5-150 n{n} m2": ("integrator", 1.33, None, (0.5, 150.0), n, 2, 1e-3) for n in (2, 3)},
+    # beyond the map's rate ratios (from the rate-ratio-8 family)
     **{f"r0.8 1-100 n{n} m{m}": ("integrator", 0.8, None, (1.0, 100.0), n, m, 1e-3)
        for n, m in ((1, 11), (1, 12), (1, 16), (2, 10), (2, 11), (2, 16), (3, 9))},
 }

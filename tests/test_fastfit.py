@@ -99,7 +99,9 @@ SERVED = ["r0.8 1-100 n3 m3", "r0.37 2-80 n3 m3", "r1.33 1-100 n3 m3",  # the ma
           "r0.8 1-100 n2 m6", "r0.8 1-100 n1 m7", "r0.8 1-100 n1 m8", "r0.8 1-100 n3 m5", "r0.8 1-100 n3 m6",
           "r0.8 1-100 n3 m7", "r0.8 1-100 n3 m8", "r0.5 1-100 n3 m6",
           "r0.8 1-100 n3 m2 T0.1ms", "r0.8 1-100 n3 m2 T5ms",  # and at T_in = 0.1, 5 ms
-          "r0.8 1-100 n4 m2", "r0.5 1-100 n4 m2"]  # order 4: the map's exact points
+          "r1.33 0.5-150 n2 m2", "r1.33 0.5-150 n3 m2",  # a wide band
+          "r0.8 1-100 n4 m2", "r0.5 1-100 n4 m2",  # order 4: the map's exact points, and within their reach
+          "r0.62 1-100 n4 m2", "r0.83 1-100 n4 m2"]  # (r = 1.13: 1.073x; GSPO's seeds differ by 19 % near it)
 
 
 def _reference(name):
@@ -189,13 +191,14 @@ def test_a_higher_order_starts_from_the_lower_one_and_is_no_worse():
 
 
 def test_where_no_family_serves_a_problem_no_warm_start_is_offered():
-    """Order 4 in the FMUs' objective at rate ratio 2 off the exact family's grid, and order 5 (a raised order 3
-    reached 2.9x GSPO's J there), a band 100x below every mapped one: route "gspo"; at a rate ratio beyond
-    the map no warm start either."""
+    """Order 4 in the FMUs' objective at rate ratio 2 on another band than the exact family's, order 5 (a raised
+    order 3 reached 2.9x GSPO's J there), a band 100x below every mapped one: route "gspo"; at a rate ratio
+    beyond the map no warm start either. The exact family serves every r within reach of its points."""
     target, band, options = _reference("r0.8 1-100 n4 m2")
-    off_grid = FitProblem(integrator(0.83), band, **options)
-    assert fastfit.warm_starts(FitProblem(target, band, **options)) != []  # r = 0.8 is on it
-    for problem in (off_grid, FitProblem(target, band, **{**options, "order": 5}),
+    for r in (0.8, 0.83, 1.13):
+        near = fastfit.warm_starts(FitProblem(integrator(r), band, **options))
+        assert near and all(abs(p["x"] - r) <= 0.0125 + 1e-9 for _, p in near)
+    for problem in (FitProblem(target, (1.0, 80.0), **options), FitProblem(target, band, **{**options, "order": 5}),
                     FitProblem(target, (1e-3, 0.1), **{**options, "order": 3})):
         assert fastfit.warm_starts(problem) == [] and fastfit.neighbour(problem) is None
     assert fastfit.warm_starts(FitProblem(target, band, **{**options, "rate_ratio": 16})) == []

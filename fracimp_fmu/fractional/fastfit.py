@@ -252,7 +252,8 @@ def warm_starts(problem, count=2, *, rate_ratio=None, order=None):
     ``|dx| / 0.05`` plus the band and ``tau`` distances (:func:`_distance`) over ``log 1.5``. Families whose
     band edges or ``tau`` are more than :data:`NEAR_BAND` times off are not near. ``count`` points per
     family. ``rate_ratio``, ``order``: of the families looked at (default: the problem's own). A family
-    marked ``exact`` serves only the problems of its points (see :data:`EXACT`).
+    marked ``exact`` serves only the problems on its own band within ``exact`` of its points in ``r`` (see
+    :data:`EXACT`).
     """
     t = problem.target
     if t.kind not in ("integrator", "lowpass"):
@@ -264,10 +265,11 @@ def warm_starts(problem, count=2, *, rate_ratio=None, order=None):
         d_band, d_tau = _distance(problem, fam)
         if max(d_band, d_tau) > math.log(NEAR_BAND) or problem.band[1] * problem.T > NEAR_TOP * fam["band_norm"][1]:
             continue
-        if fam.get("exact") and not d_band + d_tau < 1e-9:
+        reach = fam.get("exact")
+        if reach is not None and not d_band + d_tau < 1e-9:
             continue
         for p in sorted(fam["points"], key=lambda p: abs(p["x"] - t.order))[:count]:
-            if fam.get("exact") and not abs(p["x"] - t.order) < 1e-9:
+            if reach is not None and not abs(p["x"] - t.order) < reach + 1e-9:
                 continue
             dist = abs(p["x"] - t.order) / _R_STEP + (d_band + d_tau) / math.log(_BAND_STEP)
             found.append((dist, {**p, "band_norm": tuple(fam["band_norm"]), "tau_norm": fam["tau_norm"],
@@ -454,10 +456,11 @@ FAMILIES = (
 )
 
 
-def _grid(kind):
-    """The map's grid of target orders: 0.05 steps over (0, 2) without 1 (integrator), over (0, 1) (lowpass)."""
-    top = 40 if kind == "integrator" else 20
-    return [round(0.05 * i, 10) for i in range(1, top) if i != 20]
+def _grid(kind, step=_R_STEP):
+    """The map's grid of target orders: ``step`` (0.05) apart over (0, 2) without 1 (integrator), over (0, 1)
+    (lowpass)."""
+    top = round((2.0 if kind == "integrator" else 1.0) / step)
+    return [round(step * i, 10) for i in range(1, top) if abs(step * i - 1.0) > 1e-9]
 
 
 def regenerate_family(kind, tau_norm, band_norm, m, n, hold_aware, oob, *, progress=True):
@@ -470,7 +473,8 @@ def regenerate_family(kind, tau_norm, band_norm, m, n, hold_aware, oob, *, progr
     between them reached 1.23x GSPO's J at m = 6, r = 0.8), and the bridges reach 2 points."""
     T = 1e-3
     band = (band_norm[0] / T, band_norm[1] / T)
-    xs = _grid(kind)
+    exact = EXACT.get((tuple(band_norm), m, n))
+    xs = _grid(kind) if exact is None else _grid(kind, exact[0])
     problems = [FitProblem(_target(kind, x, tau_norm, T), band, order=n, rate_ratio=m, T=T, hold_aware=hold_aware,
                            max_out_of_band_db=oob) for x in xs]
     best = [None] * len(xs)
@@ -507,37 +511,42 @@ def regenerate_family(kind, tau_norm, band_norm, m, n, hold_aware, oob, *, progr
                          "order": n, "hold_aware": hold_aware, "max_out_of_band_db": oob,
                          "points": [{"x": x, "theta": b[0].tolist(), "J": b[1]} for x, b in zip(xs, best)]},
                         reach=5 if m == 2 else 2, progress=progress)
-    span = GSPO_EVERY_POINT.get((tuple(band_norm), m, n))
-    fam = fam if span is None else gspo_points(fam, *span, progress=progress)
-    return {**fam, "exact": True} if (tuple(band_norm), m, n) in EXACT else fam
+    for lo, hi, seeds in GSPO_EVERY_POINT.get((tuple(band_norm), m, n), ()):
+        fam = gspo_points(fam, lo, hi, seeds=seeds, progress=progress)
+    return fam if exact is None else {**fam, "exact": exact[1]}
 
 
-# Families whose points serve only their own problems (``exact``): order 4 in the FMUs' objective, made by GSPO
-# at every grid point, where continuation lands in poorer basins (measured, against GSPO: off the grid in r,
-# 1.015x at r = 0.62, 1.04x at 0.83, 1.32x at 1.13; across a band, r = 0.37 on 2-80 Hz: 1.43x DE's J).
-# {(band_norm, rate ratio, order)}
-EXACT = {((1e-3, 0.1), 2, 4)}
-# Families where GSPO at every grid point in (lo, hi) found what the seeds and sweeps did not (measured:
-# T_in = 0.1 ms, r = 0.8, J 1.12x GSPO's, 1.000x after; rate ratio 3, r = 1.35: 2.88 to 2.12).
-# {(band_norm, rate ratio, order): (lo, hi)}
-GSPO_EVERY_POINT = {((1e-4, 1e-2), 2, 3): (0.0, 2.0), ((1e-3, 0.1), 3, 3): (1.12, 1.57),
-                    ((1e-3, 0.1), 2, 4): (0.0, 2.0)}
+# Families whose points serve only the problems on their own band within ``reach`` of them in r (``exact``),
+# on a grid of ``step`` in r: order 4 in the FMUs' objective, made by GSPO at every grid point, where
+# continuation lands in poorer basins (measured, against GSPO, from the 0.05 grid: 1.006x at r = 0.62, 1.04x
+# at 0.83, 1.08x at 1.13; from the 0.025 grid within 0.0125: 1.002x, 1.002x, 1.07x; across a band, r = 0.37
+# on 2-80 Hz: 1.43x DE's J). {(band_norm, rate ratio, order): (step, reach)}
+EXACT = {((1e-3, 0.1), 2, 4): (0.025, 0.0125)}
+# Families where GSPO at every grid point in (lo, hi), with each of the seeds, found what the seeds and sweeps
+# did not (measured: T_in = 0.1 ms, r = 0.8, J 1.12x GSPO's, 1.000x after; rate ratio 3, r = 1.35: 2.88 to
+# 2.12; order 4, seeds 1 and 2 against 0 alone: r = 1.2 0.053 to 0.049, 1.225 0.068 to 0.057).
+# {(band_norm, rate ratio, order): ((lo, hi, seeds), ...)}
+GSPO_EVERY_POINT = {((1e-4, 1e-2), 2, 3): ((0.0, 2.0, (0,)),), ((1e-3, 0.1), 3, 3): ((1.12, 1.57, (0,)),),
+                    ((1e-3, 0.1), 2, 4): ((0.0, 2.0, (0,)), (1.0, 1.4, (1, 2))),
+                    ((5e-4, 0.15), 2, 3): ((0.0, 2.0, (0,)),)}
 
 
-def gspo_points(fam, lo, hi, progress=True):
+def gspo_points(fam, lo, hi, seeds=(0,), progress=True):
     """A family with every point whose ``r`` lies in ``(lo, hi)`` replaced by a GSPO fit where that is better
-    (:func:`~.fit.fit_multirate`, its full budget). Returns a new dict."""
+    (:func:`~.fit.fit_multirate`, its full budget, each of ``seeds``). Returns a new dict."""
     pts = [dict(p) for p in fam["points"]]
     chosen = [p for p in pts if lo < p["x"] < hi]
     with Progress(f"GSPO on the points of {fam['kind']} n={fam['order']} m={fam['rate_ratio']}", len(chosen),
                   unit="points", enabled=progress) as shown:
         for p in chosen:
             problem = _family_problem(fam, p["x"])
-            res = fit_multirate(problem.target, problem.band, order=problem.n, rate_ratio=problem.m, T=problem.T,
-                                hold_aware=problem.hold_aware, max_out_of_band_db=problem.max_out_of_band_db)
-            J = float(problem(res.theta[None, :])[0])
-            if J < p["J"]:
-                p.update(theta=res.theta.tolist(), J=J)
+            for seed in seeds:
+                res = fit_multirate(problem.target, problem.band, order=problem.n, rate_ratio=problem.m,
+                                    T=problem.T, seed=seed, hold_aware=problem.hold_aware,
+                                    max_out_of_band_db=problem.max_out_of_band_db)
+                J = float(problem(res.theta[None, :])[0])
+                if J < p["J"]:
+                    p.update(theta=res.theta.tolist(), J=J)
             shown.advance(note=f"r = {p['x']:g}: J = {p['J']:.4g}")
     return {**fam, "points": pts}
 
