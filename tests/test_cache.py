@@ -257,3 +257,13 @@ def test_a_fit_beyond_the_fit_orders_is_refused_naming_order_and_its_range():
     for core in (FractionalImpedance, DobPowerAssist):  # declared on the Param (README, modelDescription)
         (p,) = [p for p in core.PARAMETERS if p.name == "order"]
         assert f"<= {FIT_ORDER_MAX}" in p.note
+
+
+def test_a_new_version_of_the_fit_does_not_read_the_entries_of_an_older_one(monkeypatch, tmp_path):
+    """The file of an entry depends on cache.FIT_VERSION: after a change of what a fit of a key comes out as
+    (2: the pole margin above rate ratio 8), an older entry is not found, so it is fitted anew."""
+    monkeypatch.setenv(cache.CACHE_ENV, str(tmp_path))
+    key = cache.cache_key(0.8, (1.0, 100.0), 3, 1e-3, 16)
+    path = cache._entry_path(key)
+    monkeypatch.setattr(cache, "FIT_VERSION", cache.FIT_VERSION - 1)
+    assert cache._entry_path(key) != path and cache._entry_path(key).parent == path.parent

@@ -15,7 +15,8 @@ up, in this order:
    where no warm start is near), then stored in the persistent cache.
 
 Keys match exactly after rounding (``r`` to 1e-9, frequencies and ``T`` to 9 significant digits), so an
-entry is used only for the very problem it was fitted for. Every entry read from a file is re-checked
+entry is used only for the very problem it was fitted for, and only by the version of the fit that made it
+(:data:`FIT_VERSION`). Every entry read from a file is re-checked
 (sizes, finiteness, the target's scale, stability, and its recorded ``J`` recomputed) instead of
 trusted; a bad cache entry is refused with a warning and refitted. Each filter's label says where it came
 from (shown by the FMUs' ``filter_coefficients``). Listeners registered with :func:`reporting` hear of
@@ -59,6 +60,9 @@ TABLE_PATH = Path(__file__).with_name("data") / "integrator_fits.json"
 BAKED_PATH = Path(__file__).with_name("data") / "baked_fits.json"
 CACHE_ENV = "FRACIMP_FMU_CACHE"
 FIT_SEED = 0
+# What a fit of a key comes out as; part of a cache entry's file name, so a new version never reads an older
+# one's entries (2: the default pole margin above rate ratio 8, fit.default_pole_margin, J 10x lower at 16).
+FIT_VERSION = 2
 # A cached entry's recorded J must match the recomputed one to this relative tolerance.
 _J_RTOL = 1e-6
 
@@ -212,7 +216,8 @@ def cache_dir():
 
 
 def _entry_path(key):
-    return cache_dir() / "fits" / (hashlib.sha256(_key_str(key).encode()).hexdigest()[:32] + ".json")
+    name = hashlib.sha256(f"{_key_str(key)} {FIT_VERSION}".encode()).hexdigest()[:32]
+    return cache_dir() / "fits" / (name + ".json")
 
 
 def _read_cached(key):
