@@ -136,3 +136,25 @@ def test_denominators_from_many_roots_near_the_circle_keep_their_in_band_values(
     assert np.max(np.abs(ours / exact - 1)) < 1e-6  # measured 1.5e-8
     assert np.max(np.abs(np.polyval(np.poly(roots).real[::-1], x) / exact - 1)) > 1e-4  # measured 8.6e-4
     assert starts._monic_from_roots(np.zeros(3, complex)).tolist() == [1.0, 0.0, 0.0, 0.0]
+
+
+def test_moving_poles_with_their_hold_zeros_keeps_their_damping_and_offset():
+    """From rate ratio 8 (order 2: two slow poles, two at each complex hold zero offset by +0.02 and -0.03 rad,
+    a pair at -1) to 12: each pole |p| e^(i(2 pi k/8 + d)) becomes |p|^(8/12) e^(i(2 pi j/12 + d 8/12)) at the
+    zeros j = 1..5 (sources k = 1, 1, 2, 3, 3: the nearest to 8 j/12), the pair at -1 stays there."""
+    p8, p12 = _problem(2, 8), _problem(2, 12)
+    r = 0.999 * (1 - p8.pole_margin)
+    offsets = (0.02, -0.03)
+    upper = [r * np.exp(1j * (2 * np.pi * k / 8 + d)) for k in (1, 2, 3) for d in offsets]
+    upper.append(r * np.exp(1j * (np.pi - 0.01)))
+    poles = np.concatenate([[0.99, 0.95], upper, np.conj(upper)])
+    got = p12.filter(starts.by_hold_zero(p8, _theta(p8, [-1.4, 0.45], poles), p12)).poles()
+    ratio = 8 / 12
+    want = [0.99**ratio, 0.95**ratio]
+    for j in range(1, 6):
+        z = [r**ratio * np.exp(1j * (2 * np.pi * j / 12 + d * ratio)) for d in offsets]
+        want += z + list(np.conj(z))
+    want += [r**ratio * np.exp(1j * (np.pi - 0.01 * ratio)), r**ratio * np.exp(-1j * (np.pi - 0.01 * ratio))]
+    assert got.size == len(want) == 24 and _has(got, np.array(want), 1e-6)
+    with pytest.raises(ValueError, match="hold zero"):
+        starts.by_hold_zero(_problem(2, 2), _theta(_problem(2, 2), [-1.4, 0.45], [0.9, 0.8, 0.7, 0.6]), p12)

@@ -2,9 +2,8 @@
 
 A fit at rate ratio ``m`` or order ``n`` that no mapped family serves starts from a solved problem at
 another rate ratio (:func:`rate_starts`; above 8 from 8: :func:`embed_rate` to its multiples,
-:func:`by_hold_zero` to the others) or a lower order
-(:func:`order_starts`): its poles and zeros are
-placed where the new problem's optimum has them, then a local polish (:mod:`.fastfit`) finishes. Each
+:func:`by_hold_zero` to the others) or a lower order (:func:`order_starts`): its poles and zeros are placed
+where the new problem's optimum has them, then a local polish (:mod:`.fastfit`) finishes. Each
 start is a point ``theta`` of :class:`~.fit.FitProblem` (numerator ``b``, reflection coefficients ``k``).
 
 What the full GSPO fits at m = 3 to 8 look like (hold-aware objective, 1/s^r, 3 dB out-of-band limit),
@@ -150,7 +149,7 @@ def embed_rate(problem, theta, to):
     continuous time, the others land on the new hold's zeros, as in the full GSPO fits. Their radius
     ``|p|^(1/k)`` is on ``to``'s margin circle where ``|p|`` is on ``problem``'s and ``to`` keeps ``rho^m``
     (:func:`~.fit.default_pole_margin` above rate ratio 8); beyond it they are put on it. Measured (order 3,
-    ``1/s^0.8``, the FMUs' objective): from 8 to 16, J = 5.31 at the start and after the polish.
+    ``1/s^0.8``, the FMUs' objective): from 8 to 16, J = 5.31 at the start, 5.14 after the polish.
     """
     m0, m = problem.m, to.m
     if m % m0 or problem.n != to.n:
@@ -171,12 +170,13 @@ def by_hold_zero(problem, theta, to):
     of ``to`` (``0 < j < m/2``) takes the poles of the ``m0`` zero nearest ``j m0 / m`` among ``0 < k < m0/2``
     (``-j`` their conjugates), the real zero ``-1`` (even ``m``) those of ``-1`` at an even ``m0``. The zeros
     farthest from the band give up poles until the degree ``m n`` fits; the rest sit at 0. Measured (order
-    3, ``1/s^0.8``, the FMUs' objective, from 8, polished): J = 5.2-5.8 at ``m`` = 9 to 13 in about a second,
-    against 5.6-11.6 in 12 s from rate ratio 2 (:func:`rate_starts`).
+    3, ``1/s^0.8``, the FMUs' objective, from 8, polished): J = 5.15-5.26 at ``m`` = 9 to 13 in 0.1-0.4 s,
+    against 5.3-11.6 in 10-13 s from rate ratio 2 (:func:`rate_starts`).
     """
     m0, m, n = problem.m, to.m, to.n
-    if problem.n != n:
-        raise ValueError(f"order {n} differs from the neighbour's {problem.n}")
+    if problem.n != n or m0 < 3:
+        raise ValueError(f"order {n} differs from the neighbour's {problem.n}, or its rate ratio {m0} has no "
+                         f"complex hold zero (3 or more needed)")
     poles = _poles(problem, theta)
     spacing = 2 * np.pi / m0
     k = np.round(np.angle(poles) / spacing).astype(int)
