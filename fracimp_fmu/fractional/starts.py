@@ -34,10 +34,6 @@ _FILL_RADIUS = 0.98
 ORDER_ZEROS = (1.003, 0.99, 0.9, 0.5, 0.0, -0.5)
 
 
-def _poles(problem, theta):
-    return np.roots(problem._denominator(np.asarray(theta, dtype=float)[None, problem.n :])[0])
-
-
 def _theta(problem, b, poles):
     """``theta`` of ``problem`` with normalised numerator ``b`` and the fast-rate ``poles`` (each within the
     margin circle)."""
@@ -72,7 +68,7 @@ def map_rate(problem, theta, m, flip=False):
     towards 1) are put on it. Returns ``theta`` of the problem at ``m`` (its reflection coefficients).
     """
     n, m0 = problem.n, problem.m
-    poles = _poles(problem, theta)
+    poles = problem.poles(theta)[0]
     negative = (np.abs(poles.imag) < 1e-12) & (poles.real < 0)
     moved = np.where(negative, (1.0 if flip else -1.0) * np.abs(poles) ** (m0 / m),
                      poles.astype(complex) ** (m0 / m))
@@ -108,7 +104,7 @@ def hold_cancelling(problem, theta, m, *, per_zero="as-m0", radius=0.999, rest="
     """
     n, m0 = problem.n, problem.m
     rho = 1.0 - problem.pole_margin
-    poles = _poles(problem, theta)
+    poles = problem.poles(theta)[0]
     spacing = 2 * np.pi / m0
     off = np.abs(np.angle(poles)) / spacing
     cancelling = (np.abs(off - np.round(off)) < 0.25) & (np.round(off) >= 1) & (np.abs(poles) > 0.5)
@@ -156,7 +152,7 @@ def embed_rate(problem, theta, to):
         raise ValueError(f"rate_ratio {m} is not a multiple of {m0} at the same order ({to.n} against {problem.n})")
     k = m // m0
     roots = np.exp(2j * np.pi * np.arange(k) / k)
-    poles = np.concatenate([complex(p) ** (1.0 / k) * roots for p in _poles(problem, theta)])
+    poles = np.concatenate([complex(p) ** (1.0 / k) * roots for p in problem.poles(theta)[0]])
     return _theta(to, np.asarray(theta, dtype=float)[: problem.n], _inside(to, poles))
 
 
@@ -177,7 +173,7 @@ def by_hold_zero(problem, theta, to):
     if problem.n != n or m0 < 3:
         raise ValueError(f"order {n} differs from the neighbour's {problem.n}, or its rate ratio {m0} has no "
                          f"complex hold zero (3 or more needed)")
-    poles = _poles(problem, theta)
+    poles = problem.poles(theta)[0]
     spacing = 2 * np.pi / m0
     k = np.round(np.angle(poles) / spacing).astype(int)
     offset, radius = np.angle(poles) - k * spacing, np.abs(poles)
@@ -213,7 +209,7 @@ def order_starts(problem, theta, n):
     """
     m, n0 = problem.m, problem.n
     b0 = np.concatenate([[1.0], np.asarray(theta, dtype=float)[:n0]])
-    poles0 = _poles(problem, theta)
+    poles0 = problem.poles(theta)[0]
     roots = np.exp(2j * np.pi * np.arange(m) / m)
     starts = []
     for c in ORDER_ZEROS:
