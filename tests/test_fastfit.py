@@ -190,6 +190,18 @@ def test_a_higher_order_starts_from_the_lower_one_and_is_no_worse():
     assert n4.filter.order == 4 and n4.filter.is_stable() and n4.errors.J <= n3.errors.J * (1 + 1e-6)
 
 
+def test_order_4_above_rate_ratio_2_starts_from_both_neighbours_and_keeps_the_better():
+    """Order 4 at rate ratio 3, r = 1.3: from rate ratio 2 at order 4 (measured J = 19.4) and from order 3 at 3
+    (1.76), the better kept, never worse than order 3. The full GSPO's is 0.138 (stored): both neighbours
+    miss the basin the fourth order opens (issue 13 stays open on it)."""
+    target, band, options = _reference("r1.3 1-100 n4 m3")
+    problem = FitProblem(target, band, **options)
+    assert [(m0, n0) for m0, n0, _ in fastfit.neighbours(problem)] == [(2, 4), (3, 3)]
+    res = fastfit.fit_fast(target, band, **options)
+    n3 = fastfit.fit_fast(target, band, **{**options, "order": 3})
+    assert res.method == "neighbour" and res.errors.J <= n3.errors.J * (1 + 1e-6)
+
+
 def test_where_no_family_serves_a_problem_no_warm_start_is_offered():
     """Order 4 in the FMUs' objective at rate ratio 2 on another band than the exact family's, order 5 (a raised
     order 3 reached 2.9x GSPO's J there), a band 100x below every mapped one: route "gspo"; at a rate ratio

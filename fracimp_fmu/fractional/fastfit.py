@@ -14,7 +14,7 @@ problems a controller meets are close to one already solved, so :func:`fit_fast`
    runs GSPO with the budget of :func:`~.fit.fit_multirate`, then the same polish (route ``"gspo"``).
 
 Where no family of the problem's rate ratio and order is near, the problem's nearest solved neighbour
-(:func:`neighbour`: rate ratio 2 at its order, else a lower order) is followed to its target and band,
+(:func:`neighbours`: rate ratio 2 at its order, else a lower order) is followed to its target and band,
 then moved to its rate ratio and raised to its order by the starts of :mod:`.starts`, each polished
 (route ``"neighbour"``). At rate ratio 2 a higher order is left to GSPO (a raised order 3 reached 2.9x
 its J at order 4). Only where nothing is near (another target kind, a band more than :data:`NEAR_BAND`
@@ -277,23 +277,35 @@ def warm_starts(problem, count=2, *, rate_ratio=None, order=None):
     return sorted(found, key=lambda item: item[0])
 
 
-def neighbour(problem):
-    """Where no family of ``problem``'s own is near, the nearest solved neighbour: ``(rate ratio, order,
-    point)`` of the nearest point of the first near family among those at rate ratio 8 and the problem's
-    order (for a rate ratio above 8: :func:`~.starts.embed_rate`, :func:`~.starts.by_hold_zero`), at rate
-    ratio 2 and the problem's order, at the problem's rate ratio and a lower order (highest first), at rate
-    ratio 2 and a lower order (not at rate ratio 2 itself); or None.
-    (A change of rate ratio, :func:`~.starts.rate_starts`, lands nearer the optimum than a change of order.)
+def neighbours(problem):
+    """Where no family of ``problem``'s own is near, the solved neighbours to start from: a list of ``(rate
+    ratio, order, point)``, each the nearest point of a near family. The first is that of the first near
+    family among those at rate ratio 8 and the problem's order (for a rate ratio above 8:
+    :func:`~.starts.embed_rate`, :func:`~.starts.by_hold_zero`), at rate ratio 2 and the problem's order, at
+    the problem's rate ratio and a lower order (highest first), at rate ratio 2 and a lower order. Where the
+    first changes the rate ratio, the nearest at the problem's own rate ratio and a lower order follows: each
+    wins somewhere (measured, order 4: at rate ratio 4, ``r`` = 0.8, J 0.186 from rate ratio 2 against 0.411
+    from order 3; ``r`` = 0.5, 0.269 against 0.135; at 3, ``r`` = 1.3, 19.4 against 1.76). None at rate
+    ratio 2 itself (there GSPO finds better than a raised order: s^-0.8, order 3 to 4, 2.9x its J).
     """
-    if problem.m == 2:  # at m = 2 GSPO finds better than a raised order: s^-0.8, order 3 to 4, 2.9x its J
-        return None
+    if problem.m == 2:
+        return []
     lower = range(problem.n - 1, 0, -1)
     above = [(MARGIN_RATE_RATIO, problem.n)] if problem.m > MARGIN_RATE_RATIO else []
+    found = []
     for m0, n0 in above + [(2, problem.n)] + [(problem.m, n0) for n0 in lower] + [(2, n0) for n0 in lower]:
+        if found and (len(found) == 2 or found[0][0] == problem.m or m0 != problem.m):
+            continue
         near = warm_starts(problem, 1, rate_ratio=m0, order=n0)
         if near:
-            return m0, n0, near[0][1]
-    return None
+            found.append((m0, n0, near[0][1]))
+    return found
+
+
+def neighbour(problem):
+    """The first of :func:`neighbours`, or None."""
+    found = neighbours(problem)
+    return found[0] if found else None
 
 
 def _follow(problem, point, nfev, window=(10, 1e-4), max_iter=200):
@@ -355,7 +367,7 @@ def fit_fast(target, band, *, order=1, rate_ratio=2, T=1e-3, seed=0, hold_aware=
     FitResult
         ``method`` is ``"warm-start"`` (continued from the map's family at the problem's rate ratio and
         order, and polished), ``"neighbour"`` (no such family near: from the nearest solved neighbour at
-        another rate ratio or a lower order, :func:`neighbour`, through the starts of :mod:`.starts`) or
+        another rate ratio or a lower order, :func:`neighbours`, through the starts of :mod:`.starts`) or
         ``"gspo"`` (nothing near: GSPO, then polished).
     """
     started = time.perf_counter()
@@ -364,11 +376,16 @@ def fit_fast(target, band, *, order=1, rate_ratio=2, T=1e-3, seed=0, hold_aware=
     near = warm_starts(problem)[:starts]
     label = f"fit {target.label()} n={problem.n} on {problem.band[0]:g}-{problem.band[1]:g} Hz"
     if not near:
-        found = neighbour(problem)
-        if found is None:
+        found = neighbours(problem)
+        if not found:
             return _gspo_route(problem, seed, started, progress)
-        theta, J, nfev = _neighbour_route(problem, *found, label, progress)
-        return fit_result(problem, theta, method="neighbour", seed=seed, nfev=nfev, started=started, J_search=J)
+        best, nfev = None, 0
+        for m0, n0, point in found:
+            theta, J, n = _neighbour_route(problem, m0, n0, point, label, progress)
+            nfev += n
+            best = (theta, J) if best is None or J < best[1] else best
+        return fit_result(problem, best[0], method="neighbour", seed=seed, nfev=nfev, started=started,
+                          J_search=best[1])
     followed, nfev = [], 0
     with Progress(label, len(near), unit="warm starts", enabled=progress) as shown:
         for _, point in near:  # each followed and polished a little
@@ -436,8 +453,6 @@ def _gspo_route(problem, seed, started, progress, warm=None):
 # The FMUs' default band, objective and limit (fractional.cache; the DOB's Q filter: no limit, tau_q / T =
 # 10), and the paper's three bands in the paper's objective (fast-rate, no limit).
 FAMILIES = (
-    # n = 4 (EXACT: made with bridging and BFGS, continued, it reached 1.26x GSPO's J at r = 0.8, and J jumps
-    # 10-100x between neighbours over r = 1.55-1.9)
     ("integrator", None, (1e-3, 0.1), 2, (1, 2, 3), True, 3.0),
     ("integrator", None, (0.05, 0.5), 2, (1, 2, 3, 4), False, None),
     ("integrator", None, (1e-3, 0.05), 2, (1, 2, 3, 4), False, None),
@@ -447,7 +462,9 @@ FAMILIES = (
     # The FMUs' objective at rate ratios 3-8, seeded by fit_fast's neighbour route from rate ratio 2
     ("integrator", None, (1e-3, 0.1), 3, (1, 2), True, 3.0),
     *(("integrator", None, (1e-3, 0.1), m, (1, 2, 3), True, 3.0) for m in range(4, 9)),
-    ("integrator", None, (1e-3, 0.1), 2, (4,), True, 3.0),
+    # Orders 4 and 5, EXACT (made with bridging and BFGS alone, order 4 reached 1.26x GSPO's J at r = 0.8 when
+    # continued, and J jumps 10-100x between neighbours over r = 1.55-1.9)
+    ("integrator", None, (1e-3, 0.1), 2, (4, 5), True, 3.0),
     # The FMUs' objective for other input periods (T_in = 0.1, 2.5 and 5 ms on 1-100 Hz)
     *(("integrator", None, band_norm, 2, (1, 2, 3), True, 3.0) for band_norm in ((1e-4, 1e-2), (2.5e-3, 0.25),
                                                                                   (5e-3, 0.5))),
@@ -521,13 +538,13 @@ def regenerate_family(kind, tau_norm, band_norm, m, n, hold_aware, oob, *, progr
 # continuation lands in poorer basins (measured, against GSPO, from the 0.05 grid: 1.006x at r = 0.62, 1.04x
 # at 0.83, 1.08x at 1.13; from the 0.025 grid within 0.0125: 1.002x, 1.002x, 1.07x; across a band, r = 0.37
 # on 2-80 Hz: 1.43x DE's J). {(band_norm, rate ratio, order): (step, reach)}
-EXACT = {((1e-3, 0.1), 2, 4): (0.025, 0.0125)}
+EXACT = {((1e-3, 0.1), 2, 4): (0.025, 0.0125), ((1e-3, 0.1), 2, 5): (0.025, 0.0125)}
 # Families where GSPO at every grid point in (lo, hi), with each of the seeds, found what the seeds and sweeps
 # did not (measured: T_in = 0.1 ms, r = 0.8, J 1.12x GSPO's, 1.000x after; rate ratio 3, r = 1.35: 2.88 to
 # 2.12; order 4, seeds 1 and 2 against 0 alone: r = 1.2 0.053 to 0.049, 1.225 0.068 to 0.057).
 # {(band_norm, rate ratio, order): ((lo, hi, seeds), ...)}
 GSPO_EVERY_POINT = {((1e-4, 1e-2), 2, 3): ((0.0, 2.0, (0,)),), ((1e-3, 0.1), 3, 3): ((1.12, 1.57, (0,)),),
-                    ((1e-3, 0.1), 2, 4): ((0.0, 2.0, (0,)), (1.0, 1.4, (1, 2))),
+                    ((1e-3, 0.1), 2, 4): ((0.0, 2.0, (0,)), (1.0, 1.4, (1, 2))), ((1e-3, 0.1), 2, 5): ((0.0, 2.0, (0,)),),
                     ((5e-4, 0.15), 2, 3): ((0.0, 2.0, (0,)),)}
 
 
