@@ -101,7 +101,8 @@ SERVED = ["r0.8 1-100 n3 m3", "r0.37 2-80 n3 m3", "r1.33 1-100 n3 m3",  # the ma
           "r0.8 1-100 n3 m2 T0.1ms", "r0.8 1-100 n3 m2 T5ms",  # and at T_in = 0.1, 5 ms
           "r1.33 0.5-150 n2 m2", "r1.33 0.5-150 n3 m2",  # a wide band
           "r0.8 1-100 n4 m2", "r0.5 1-100 n4 m2",  # order 4: the map's exact points, and within their reach
-          "r0.62 1-100 n4 m2", "r0.83 1-100 n4 m2"]  # (r = 1.13: 1.073x; GSPO's seeds differ by 19 % near it)
+          "r0.62 1-100 n4 m2", "r0.83 1-100 n4 m2",  # (r = 1.13: 1.073x; GSPO's seeds differ by 19 % near it)
+          "r0.8 1-100 n5 m2"]  # order 5: its points only
 
 
 def _reference(name):
@@ -203,14 +204,17 @@ def test_order_4_above_rate_ratio_2_starts_from_both_neighbours_and_keeps_the_be
 
 
 def test_where_no_family_serves_a_problem_no_warm_start_is_offered():
-    """Order 4 in the FMUs' objective at rate ratio 2 on another band than the exact family's, order 5 (a raised
-    order 3 reached 2.9x GSPO's J there), a band 100x below every mapped one: route "gspo"; at a rate ratio
-    beyond the map no warm start either. The exact family serves every r within reach of its points."""
+    """Order 4 in the FMUs' objective at rate ratio 2 on another band than the exact family's, order 5 off its
+    family's points, order 6 (a raised order 3 reached 2.9x GSPO's J at order 4), a band 100x below every
+    mapped one: route "gspo"; at a rate ratio beyond the map no warm start either. The order-4 family serves
+    every r within 0.0125 of its points, the order-5 one its points only."""
     target, band, options = _reference("r0.8 1-100 n4 m2")
     for r in (0.8, 0.83, 1.13):
         near = fastfit.warm_starts(FitProblem(integrator(r), band, **options))
         assert near and all(abs(p["x"] - r) <= 0.0125 + 1e-9 for _, p in near)
-    for problem in (FitProblem(target, (1.0, 80.0), **options), FitProblem(target, band, **{**options, "order": 5}),
+    assert fastfit.warm_starts(FitProblem(integrator(0.825), band, **{**options, "order": 5})) != []
+    for problem in (FitProblem(target, (1.0, 80.0), **options), FitProblem(target, band, **{**options, "order": 6}),
+                    FitProblem(integrator(0.83), band, **{**options, "order": 5}),
                     FitProblem(target, (1e-3, 0.1), **{**options, "order": 3})):
         assert fastfit.warm_starts(problem) == [] and fastfit.neighbour(problem) is None
     assert fastfit.warm_starts(FitProblem(target, band, **{**options, "rate_ratio": 16})) == []

@@ -537,8 +537,9 @@ def regenerate_family(kind, tau_norm, band_norm, m, n, hold_aware, oob, *, progr
 # on a grid of ``step`` in r: order 4 in the FMUs' objective, made by GSPO at every grid point, where
 # continuation lands in poorer basins (measured, against GSPO, from the 0.05 grid: 1.006x at r = 0.62, 1.04x
 # at 0.83, 1.08x at 1.13; from the 0.025 grid within 0.0125: 1.002x, 1.002x, 1.07x; across a band, r = 0.37
-# on 2-80 Hz: 1.43x DE's J). {(band_norm, rate ratio, order): (step, reach)}
-EXACT = {((1e-3, 0.1), 2, 4): (0.025, 0.0125), ((1e-3, 0.1), 2, 5): (0.025, 0.0125)}
+# on 2-80 Hz: 1.43x DE's J); order 5 only at its points (within 0.0125: 1.045x at 0.62, 1.11x at 0.83, 1.06x at
+# 1.13). {(band_norm, rate ratio, order): (step, reach)}
+EXACT = {((1e-3, 0.1), 2, 4): (0.025, 0.0125), ((1e-3, 0.1), 2, 5): (0.025, 0.0)}
 # Families where GSPO at every grid point in (lo, hi), with each of the seeds, found what the seeds and sweeps
 # did not (measured: T_in = 0.1 ms, r = 0.8, J 1.12x GSPO's, 1.000x after; rate ratio 3, r = 1.35: 2.88 to
 # 2.12; order 4, seeds 1 and 2 against 0 alone: r = 1.2 0.053 to 0.049, 1.225 0.068 to 0.057).
