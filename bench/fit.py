@@ -92,7 +92,7 @@ REFERENCES = {
        for n in (4, 5)},
     "r0.8 1-100 n5 m2": ("integrator", 0.8, None, (1.0, 100.0), 5, 2, 1e-3),
     # order 4 above rate ratio 2 (from rate ratio 2 at order 4, or from order 3 at the rate ratio)
-    "r1.3 1-100 n4 m3": ("integrator", 1.3, None, (1.0, 100.0), 4, 3, 1e-3),
+    **{f"r{r} 1-100 n4 m3": ("integrator", r, None, (1.0, 100.0), 4, 3, 1e-3) for r in (0.62, 0.83, 1.3)},
     **{f"r{r} 1-100 n4 m4": ("integrator", r, None, (1.0, 100.0), 4, 4, 1e-3) for r in (0.5, 0.8)},
     **{f"r1.33 0.5-150 n{n} m2": ("integrator", 1.33, None, (0.5, 150.0), n, 2, 1e-3) for n in (2, 3)},
     # beyond the map's rate ratios (from the rate-ratio-8 family)

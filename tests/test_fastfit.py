@@ -102,7 +102,8 @@ SERVED = ["r0.8 1-100 n3 m3", "r0.37 2-80 n3 m3", "r1.33 1-100 n3 m3",  # the ma
           "r1.33 0.5-150 n2 m2", "r1.33 0.5-150 n3 m2",  # a wide band
           "r0.8 1-100 n4 m2", "r0.5 1-100 n4 m2",  # order 4: the map's exact points, and within their reach
           "r0.62 1-100 n4 m2", "r0.83 1-100 n4 m2",  # (r = 1.13: 1.073x; GSPO's seeds differ by 19 % near it)
-          "r0.8 1-100 n5 m2"]  # order 5: its points only
+          "r0.8 1-100 n5 m2",  # order 5: its points only
+          "r1.3 1-100 n4 m3", "r0.62 1-100 n4 m3"]  # order 4 at rate ratio 3 (r = 0.83: 1.069x)
 
 
 def _reference(name):
@@ -181,23 +182,23 @@ def test_beyond_rate_ratio_8_the_neighbour_route_is_as_good_as_the_stored_full_g
 
 
 def test_a_higher_order_starts_from_the_lower_one_and_is_no_worse():
-    """Order 4 at rate ratio 3, r off the grid of the exact order-4 family at 2: the order-3 family's filter with
-    a cancelled pole-zero pair, polished (its J can only go down from the order-3 filter's: the start has that
-    J exactly)."""
-    options = dict(rate_ratio=3, T=1e-3, hold_aware=True, max_out_of_band_db=3.0)
+    """Order 4 at rate ratio 5 (no order-4 family there), r off the 0.05 grid: among the starts, the order-3
+    family's filter with a cancelled pole-zero pair, polished (its J can only go down from the order-3
+    filter's: the start has that J exactly)."""
+    options = dict(rate_ratio=5, T=1e-3, hold_aware=True, max_out_of_band_db=3.0)
     n3 = fastfit.fit_fast(integrator(0.83), (1.0, 100.0), order=3, **options)
     n4 = fastfit.fit_fast(integrator(0.83), (1.0, 100.0), order=4, **options)
     assert (n3.method, n4.method) == ("warm-start", "neighbour")
     assert n4.filter.order == 4 and n4.filter.is_stable() and n4.errors.J <= n3.errors.J * (1 + 1e-6)
 
 
-def test_order_4_above_rate_ratio_2_starts_from_both_neighbours_and_keeps_the_better():
-    """Order 4 at rate ratio 3, r = 1.3: from rate ratio 2 at order 4 (measured J = 19.4) and from order 3 at 3
-    (1.76), the better kept, never worse than order 3. The full GSPO's is 0.138 (stored): both neighbours
-    miss the basin the fourth order opens (issue 13 stays open on it)."""
-    target, band, options = _reference("r1.3 1-100 n4 m3")
+def test_order_4_above_rate_ratio_3_starts_from_both_neighbours_and_keeps_the_better():
+    """Order 4 at rate ratio 4, r = 0.5: from rate ratio 2 at order 4 (measured J = 0.269) and from order 3 at
+    4 (0.135), the better kept, never worse than order 3. The full GSPO's is 0.114 (stored; at rate ratio 3
+    the order-4 family meets it, at 4 and above issue 13 stays open on it)."""
+    target, band, options = _reference("r0.5 1-100 n4 m4")
     problem = FitProblem(target, band, **options)
-    assert [(m0, n0) for m0, n0, _ in fastfit.neighbours(problem)] == [(2, 4), (3, 3)]
+    assert [(m0, n0) for m0, n0, _ in fastfit.neighbours(problem)] == [(2, 4), (4, 3)]
     res = fastfit.fit_fast(target, band, **options)
     n3 = fastfit.fit_fast(target, band, **{**options, "order": 3})
     assert res.method == "neighbour" and res.errors.J <= n3.errors.J * (1 + 1e-6)

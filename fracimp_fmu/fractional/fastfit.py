@@ -459,6 +459,7 @@ FAMILIES = (
     ("integrator", None, (1e-3, 0.5), 2, (1, 2, 3, 4), False, None),
     ("lowpass", 10.0, (1e-3, 0.1), 2, (3,), True, None),
     ("integrator", None, (1e-3, 0.1), 3, (3,), True, 3.0),  # rate_ratio 3, the FMUs' default order
+    ("integrator", None, (1e-3, 0.1), 3, (4,), True, 3.0),  # and order 4 (EXACT)
     # The FMUs' objective at rate ratios 3-8, seeded by fit_fast's neighbour route from rate ratio 2
     ("integrator", None, (1e-3, 0.1), 3, (1, 2), True, 3.0),
     *(("integrator", None, (1e-3, 0.1), m, (1, 2, 3), True, 3.0) for m in range(4, 9)),
@@ -538,15 +539,17 @@ def regenerate_family(kind, tau_norm, band_norm, m, n, hold_aware, oob, *, progr
 # continuation lands in poorer basins (measured, against GSPO, from the 0.05 grid: 1.006x at r = 0.62, 1.04x
 # at 0.83, 1.08x at 1.13; from the 0.025 grid within 0.0125: 1.002x, 1.002x, 1.07x; across a band, r = 0.37
 # on 2-80 Hz: 1.43x DE's J); order 5 only at its points (within 0.0125: 1.045x at 0.62, 1.11x at 0.83, 1.06x at
-# 1.13). {(band_norm, rate ratio, order): (step, reach)}
-EXACT = {((1e-3, 0.1), 2, 4): (0.025, 0.0125), ((1e-3, 0.1), 2, 5): (0.025, 0.0)}
+# 1.13); order 4 at rate ratio 3 within 0.025 (0.983x at 0.62, 1.069x at 0.83; from order 3 or rate ratio 2,
+# 12.7x at 1.3). {(band_norm, rate ratio, order): (step, reach)}
+EXACT = {((1e-3, 0.1), 2, 4): (0.025, 0.0125), ((1e-3, 0.1), 2, 5): (0.025, 0.0),
+         ((1e-3, 0.1), 3, 4): (0.05, 0.025)}
 # Families where GSPO at every grid point in (lo, hi), with each of the seeds, found what the seeds and sweeps
 # did not (measured: T_in = 0.1 ms, r = 0.8, J 1.12x GSPO's, 1.000x after; rate ratio 3, r = 1.35: 2.88 to
 # 2.12; order 4, seeds 1 and 2 against 0 alone: r = 1.2 0.053 to 0.049, 1.225 0.068 to 0.057).
 # {(band_norm, rate ratio, order): ((lo, hi, seeds), ...)}
 GSPO_EVERY_POINT = {((1e-4, 1e-2), 2, 3): ((0.0, 2.0, (0,)),), ((1e-3, 0.1), 3, 3): ((1.12, 1.57, (0,)),),
                     ((1e-3, 0.1), 2, 4): ((0.0, 2.0, (0,)), (1.0, 1.4, (1, 2))), ((1e-3, 0.1), 2, 5): ((0.0, 2.0, (0,)),),
-                    ((5e-4, 0.15), 2, 3): ((0.0, 2.0, (0,)),)}
+                    ((5e-4, 0.15), 2, 3): ((0.0, 2.0, (0,)),), ((1e-3, 0.1), 3, 4): ((0.0, 2.0, (0,)),)}
 
 
 def gspo_points(fam, lo, hi, seeds=(0,), progress=True):
