@@ -285,21 +285,29 @@ def neighbours(problem):
     the problem's rate ratio and a lower order (highest first), at rate ratio 2 and a lower order. Where the
     first changes the rate ratio, the nearest at the problem's own rate ratio and a lower order follows: each
     wins somewhere (measured, order 4: at rate ratio 4, ``r`` = 0.8, J 0.186 from rate ratio 2 against 0.411
-    from order 3; ``r`` = 0.5, 0.269 against 0.135; at 3, ``r`` = 1.3, 19.4 against 1.76). None at rate
+    from order 3; ``r`` = 0.5, 0.269 against 0.135; at 3, ``r`` = 1.3, 19.4 against 1.76). Empty at rate
     ratio 2 itself (there GSPO finds better than a raised order: s^-0.8, order 3 to 4, 2.9x its J).
     """
     if problem.m == 2:
         return []
     lower = range(problem.n - 1, 0, -1)
     above = [(MARGIN_RATE_RATIO, problem.n)] if problem.m > MARGIN_RATE_RATIO else []
-    found = []
-    for m0, n0 in above + [(2, problem.n)] + [(problem.m, n0) for n0 in lower] + [(2, n0) for n0 in lower]:
-        if found and (len(found) == 2 or found[0][0] == problem.m or m0 != problem.m):
-            continue
+    own_rate = [(problem.m, n0) for n0 in lower]
+    first = _first_near(problem, above + [(2, problem.n)] + own_rate + [(2, n0) for n0 in lower])
+    if first is None:
+        return []
+    second = _first_near(problem, own_rate) if first[0] != problem.m else None
+    return [first] if second is None else [first, second]
+
+
+def _first_near(problem, candidates):
+    """``(rate ratio, order, point)`` of the nearest point of the first near family among ``candidates``
+    (``(rate ratio, order)`` pairs), or None."""
+    for m0, n0 in candidates:
         near = warm_starts(problem, 1, rate_ratio=m0, order=n0)
         if near:
-            found.append((m0, n0, near[0][1]))
-    return found
+            return m0, n0, near[0][1]
+    return None
 
 
 def neighbour(problem):
@@ -548,8 +556,9 @@ EXACT = {((1e-3, 0.1), 2, 4): (0.025, 0.0125), ((1e-3, 0.1), 2, 5): (0.025, 0.0)
 # 2.12; order 4, seeds 1 and 2 against 0 alone: r = 1.2 0.053 to 0.049, 1.225 0.068 to 0.057).
 # {(band_norm, rate ratio, order): ((lo, hi, seeds), ...)}
 GSPO_EVERY_POINT = {((1e-4, 1e-2), 2, 3): ((0.0, 2.0, (0,)),), ((1e-3, 0.1), 3, 3): ((1.12, 1.57, (0,)),),
-                    ((1e-3, 0.1), 2, 4): ((0.0, 2.0, (0,)), (1.0, 1.4, (1, 2))), ((1e-3, 0.1), 2, 5): ((0.0, 2.0, (0,)),),
-                    ((5e-4, 0.15), 2, 3): ((0.0, 2.0, (0,)),), ((1e-3, 0.1), 3, 4): ((0.0, 2.0, (0,)),)}
+                    ((1e-3, 0.1), 2, 4): ((0.0, 2.0, (0,)), (1.0, 1.4, (1, 2))),
+                    ((1e-3, 0.1), 2, 5): ((0.0, 2.0, (0,)),), ((5e-4, 0.15), 2, 3): ((0.0, 2.0, (0,)),),
+                    ((1e-3, 0.1), 3, 4): ((0.0, 2.0, (0,)),)}
 
 
 def gspo_points(fam, lo, hi, seeds=(0,), progress=True):
