@@ -96,6 +96,18 @@ def test_tickfilter_of_any_order_matches_multirate_simulate(n):
     np.testing.assert_allclose(ticks, filt.simulate(u), rtol=1e-12, atol=1e-14)
 
 
+@pytest.mark.parametrize("den", [[1.0, 0.0, 0.0, 0.0], [1.0, -0.5, 0.0, 0.0]], ids=["FIR", "trailing-zeros"])
+def test_tickfilter_keeps_no_history_for_trailing_zeros_of_the_denominator(den):
+    # A Grünwald-Letnikov FIR's denominator is 1 and L rate_ratio zeros: it needs no output history.
+    filt = MultirateFilter([0.4, -0.3], den, rate_ratio=3, T=1e-3, scale=2.0)
+    tf, st = TickFilter("f", filt), {}
+    tf.init_state(st)
+    assert len(st["f.y"]) == np.count_nonzero(den[1:]) and ("f_a" in tf.consts()) == (len(st["f.y"]) > 0)
+    u = np.random.default_rng(4).standard_normal(30)
+    ticks = [tf.tick(st, k % 3 == 0, u[k // 3]) for k in range(3 * u.size)]
+    np.testing.assert_allclose(ticks, filt.simulate(u), rtol=1e-12, atol=1e-15)
+
+
 def test_single_rate_filter_embeds_exactly_at_rate_ratio():
     single = MultirateFilter([0.3, -0.1, 0.05], [1.0, -0.9, 0.2], rate_ratio=1, T=1e-3, scale=2.0)
     emb = _as_multirate(single, 3)

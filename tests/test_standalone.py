@@ -326,7 +326,8 @@ def test_a_grunwald_letnikov_memory_is_sized_at_initialisation(tmp_path):
     start({})  # the build's memory: L = 1000 in 2 fast delays
     run(0.0, 10)
     default_state = f.getFMUstate()
-    assert len(f.serializeFMUstate(default_state)) - len(data) == 8 * (2 * 1001 + 2 * 2 * 1000 - 2 * 26 - 2 * 4 * 25)
+    # the weights and the input history, L + 1 each (the FIR keeps no output history)
+    assert len(f.serializeFMUstate(default_state)) - len(data) == 8 * (2 * 1001 - 2 * 26)
     for restored in (state, f.deSerializeFMUstate(data)):
         f.setFMUstate(restored)
         assert run(t, 200)[1] == after
@@ -345,14 +346,15 @@ def test_a_grunwald_letnikov_memory_is_sized_at_initialisation(tmp_path):
     f.instantiate(callbacks=callbacks, loggingOn=True)
     f.setupExperiment(startTime=0.0)
     f.enterInitializationMode()
-    f.setReal([vr["f_low"]], [0.01])  # L = 20000 in 64 fast delays: 2 L + 3 + 2 * 64 L doubles (20.8 MB)
+    # L = 20000 in 64 fast delays: 2 L + 3 doubles, and the text with the denominator's 64 L zeros (7 MB)
+    f.setReal([vr["f_low"]], [0.01])
     f.setInteger([vr["rate_ratio"]], [64])
     with pytest.raises(FMICallException) as refused:
         f.exitInitializationMode()
     assert refused.value.status == 3
     assert "fmi2ExitInitializationMode: cannot allocate" in messages[-1], messages
     assert "the Grunwald-Letnikov memory that f_low, T_in and rate_ratio size" in messages[-1]
-    assert "(2600003 doubles)" in messages[-1]
+    assert "(40003 doubles)" in messages[-1]
     with pytest.raises(FMICallException):
         f.doStep(0.0, 5e-4)
     f.reset()  # usable again

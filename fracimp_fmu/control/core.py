@@ -119,10 +119,11 @@ class TickFilter:
     def __init__(self, name, filt):
         self.name = name
         self.num = np.array(filt.num, dtype=float)
-        self.den_tail = np.array(filt.den[1:], dtype=float)
+        # Trailing zeros of the denominator add nothing: a Grünwald-Letnikov FIR's tail is all zeros.
+        self.den_tail = np.trim_zeros(np.array(filt.den[1:], dtype=float), "b")
         self.scale = float(filt.scale)
         self.filter = filt
-        self._keys = (name + ".u", name + ".y")
+        self._keys = (name + ".u", name + ".y", name + ".bu")
         self.alias = "".join(c if c.isalnum() else "_" for c in name)
         program = Program("tick", ("sample", "u=0.0"), self.states(), self.statements("sample", "u", "out"),
                           "out", self.consts())
@@ -131,41 +132,45 @@ class TickFilter:
     def init_state(self, state):
         state[self._keys[0]] = [0.0] * self.num.size  # slow input history, newest first
         state[self._keys[1]] = [0.0] * self.den_tail.size  # raw fast output history, newest first
+        state[self._keys[2]] = [0.0]  # the numerator's sum B u, set on each slow tick
 
     def states(self):
         """The filter's state arrays for a :class:`~.program.Program` (alias -> key, length, kind)."""
         a = self.alias
-        out = {f"{a}_u": (self._keys[0], self.num.size, "float")}
+        out = {f"{a}_u": (self._keys[0], self.num.size, "float"), f"{a}_bu": (self._keys[2], 1, "float")}
         if self.den_tail.size:
             out[f"{a}_y"] = (self._keys[1], self.den_tail.size, "float")
         return out
 
     def consts(self):
-        """The coefficients by name: ``<alias>_b`` (numerator), ``<alias>_a`` (denominator tail),
+        """The coefficients by name: ``<alias>_b`` (numerator), ``<alias>_a`` (denominator tail, if any),
         ``<alias>_scale``."""
         a = self.alias
-        return {f"{a}_b": self.num.tolist(), f"{a}_a": self.den_tail.tolist(), f"{a}_scale": self.scale}
+        tail = {f"{a}_a": self.den_tail.tolist()} if self.den_tail.size else {}
+        return {f"{a}_b": self.num.tolist(), **tail, f"{a}_scale": self.scale}
 
     def statements(self, sample, u, out):
-        """One fast tick: on ``sample`` the input ``u`` (an expression) enters the history; ``out`` (a
-        local) gets the output. Up to :data:`~.program.UNROLL_MAX` coefficients the sums are written out
-        term by term (left to right, as ``sum(map(mul, ...))`` adds them: the same result but for the
-        sign of a zero sum); a fitted filter has 4-10."""
+        """One fast tick: on ``sample`` the input ``u`` (an expression) enters the history and the numerator's
+        sum ``B u`` is taken (it changes only then); ``out`` (a local) gets the output. Up to
+        :data:`~.program.UNROLL_MAX` coefficients the sums are written out term by term (left to right, as
+        ``sum(map(mul, ...))`` adds them: the same result but for the sign of a zero sum); a fitted filter
+        has 4-10."""
         a = self.alias
-        ua, ya, b, c = f"{a}_u", f"{a}_y", f"{a}_b", f"{a}_a"
+        ua, ya, b, c, bu = f"{a}_u", f"{a}_y", f"{a}_b", f"{a}_a", f"{a}_bu"
         y = f"{a}_acc"
-        stmts = [("if", sample, [("shift", ua, u)], [])]
-        if self.num.size + self.den_tail.size > UNROLL_MAX:
-            stmts.append(("longdot", y, b, ua))
-            if self.den_tail.size:
-                stmts += [("longdot", f"{a}_fb", c, ya), ("=", y, f"{y} - {a}_fb"), ("shift", ya, y)]
+        long = self.num.size + self.den_tail.size > UNROLL_MAX
+        if long:
+            numerator = [("longdot", y, b, ua), ("=", f"{bu}[0]", y)]
         else:
-            stmts.append(("=", y, dot([f"{b}[{i}]" for i in range(self.num.size)],
-                                      [f"{ua}[{i}]" for i in range(self.num.size)])))
-            if self.den_tail.size:
-                n = self.den_tail.size
-                stmts += [("=", y, f"{y} - ({dot([f'{c}[{i}]' for i in range(n)], [f'{ya}[{i}]' for i in range(n)])})"),
-                          ("shift", ya, y)]
+            numerator = [("=", f"{bu}[0]", dot([f"{b}[{i}]" for i in range(self.num.size)],
+                                               [f"{ua}[{i}]" for i in range(self.num.size)]))]
+        stmts = [("if", sample, [("shift", ua, u), *numerator], []), ("=", y, f"{bu}[0]")]
+        if self.den_tail.size and long:
+            stmts += [("longdot", f"{a}_fb", c, ya), ("=", y, f"{y} - {a}_fb"), ("shift", ya, y)]
+        elif self.den_tail.size:
+            n = self.den_tail.size
+            stmts += [("=", y, f"{y} - ({dot([f'{c}[{i}]' for i in range(n)], [f'{ya}[{i}]' for i in range(n)])})"),
+                      ("shift", ya, y)]
         stmts.append(("=", out, f"{a}_scale * {y}"))
         return stmts
 

@@ -197,16 +197,14 @@ def _gl_runtime(core):
 def _impedance_dynamic(core):
     if not _gl_runtime(core):
         return None
-    # the weights and scale (fracimp_gl_integrator writes them in a row), the zero denominator in fast
-    # delays, the input and raw output histories: the core's TickFilter "I_r"; a memory short enough for
+    # the weights and scale (fracimp_gl_integrator writes them in a row) and the input history: the core's
+    # TickFilter "I_r" (its denominator is 1: no output history); a memory short enough for
     # the core to write its sums out is written from the core with a longer one (its sums as loops: the
     # same additions in the same order)
     short = core._Ir.num.size + core._Ir.den_tail.size <= UNROLL_MAX
     return Dynamic(shape={"f_low": min(core.f_low, 1.0 / ((UNROLL_MAX + 1) * core.T_in))} if short else {},
-                   locals=(("gl_L", f"fracimp_gl_memory({{v:f_low}}, {{v:T_in}}, {GL_MAX_MEMORY})"),
-                           ("gl_m", "(int64_t){v:rate_ratio}")),
-                   layout=(("I_r_b", "gl_L + 1"), ("I_r_scale", "1"), ("I_r_a", "gl_m * gl_L"), ("I_r_u", "gl_L + 1"),
-                           ("I_r_y", "gl_m * gl_L")),
+                   locals=(("gl_L", f"fracimp_gl_memory({{v:f_low}}, {{v:T_in}}, {GL_MAX_MEMORY})"),),
+                   layout=(("I_r_b", "gl_L + 1"), ("I_r_scale", "1"), ("I_r_u", "gl_L + 1")),
                    prepare="fracimp_gl_integrator({p:r}, {v:T_in}, (int)gl_L, {at:I_r_b})",
                    what=f"the Grunwald-Letnikov memory that f_low, T_in and rate_ratio size (L = min({GL_MAX_MEMORY}, "
                         "ceil(1/(f_low T_in))) samples in rate_ratio fast delays)")
@@ -394,7 +392,8 @@ def _dynamic_text_function(core, param_index, file_consts, dynamic, prelude, res
     same = " && ".join(f"{resolve('{p:%s}' % n)} == {c_double(getattr(core, n))}"
                        for n in ("r", "f_low", "T_in", "rate_ratio") if n in param_index)
     head = "const char *fracimp_text(const ModelData *d, const VarInfo *v, char *buf, size_t size) {"
-    body = [head, *(f"    {line}" for line in prelude), "    char number[32];", "    size_t used = 0;",
+    rate = f"    const int64_t gl_m = {resolve('(int64_t){v:rate_ratio}')};"  # the denominator's zeros: gl_m gl_L
+    body = [head, *(f"    {line}" for line in prelude), rate, "    char number[32];", "    size_t used = 0;",
             "    int64_t i;",
             f"    if (!d->prepared || ({same})) return v->text;",
             "    used = fracimp_append(buf, size, used, text_0);",
@@ -424,7 +423,7 @@ def _dynamic_text_function(core, param_index, file_consts, dynamic, prelude, res
             f"    sprintf(number, \"%g\", {resolve('{p:r}')});",
             "    used = fracimp_append(buf, size, used, number);",
             "    fracimp_append(buf, size, used, text_7);", "    return buf;", "}", "",
-            "size_t fracimp_text_size(const ModelData *d) {", *(f"    {line}" for line in prelude),
+            "size_t fracimp_text_size(const ModelData *d) {", *(f"    {line}" for line in prelude), rate,
             "    return TEXT_SIZE + (size_t)((gl_L + 1) * 34 + gl_m * gl_L * 5);", "}", ""]
     return "\n".join(body), sum(len(part.encode()) for part in parts) + 5 * 32 + 8
 
