@@ -98,6 +98,20 @@ def test_the_search_objective_is_the_objective_at_the_projected_numerator():
 
 
 # -- fits against the paper and against other optimisers ------------------------------------------------------
+def test_a_non_finite_candidate_costs_inf_and_leaves_the_rest_of_its_batch_as_alone():
+    # LAPACK refuses a whole batch for one non-finite row (GSPO at n = 4, m = 4 stopped on
+    # "SVD did not converge"); the row is J = inf, every other row as it is evaluated alone
+    problem = FitProblem(integrator(0.15), (1.0, 100.0), order=4, rate_ratio=4, T=1e-3, hold_aware=True,
+                         max_out_of_band_db=3.0)
+    s = np.random.default_rng(0).uniform(-1, 1, (4, problem.search_bounds.shape[0]))
+    s[0], s[1] = np.nan, 1.0  # not finite; at the box's corner
+    with np.errstate(all="ignore"):
+        J = problem.search(s)
+        alone = [problem.search(row[None, :])[0] for row in s[1:]]
+    # (to rounding: a batch's products round differently; the corner's system is near singular)
+    assert J[0] == np.inf and np.allclose(J[2:], alone[1:], rtol=1e-9) and np.isclose(J[1], alone[0], rtol=1e-2)
+
+
 def test_fit_of_band_a_is_stable_and_beats_the_published_set(fit_a):
     published_J = evaluate(published.FIG2["a"].filter.response, integrator(0.5), BAND_A).J
     assert published_J == pytest.approx(1.712, abs=1e-3)

@@ -99,12 +99,13 @@ def default_pole_margin(rate_ratio):
 
 def _roots_of(den):
     """Roots of every row of monic denominators ``den`` (P, d + 1), through companion matrices (one batched
-    eigenvalue call): the fast-rate poles of ``1/A`` in ``z^(1/m)``."""
+    eigenvalue call): the fast-rate poles of ``1/A`` in ``z^(1/m)``; NaN for a row that is not finite."""
     P, d = den.shape[0], den.shape[1] - 1
+    ok = np.all(np.isfinite(den), axis=1)
     companion = np.zeros((P, d, d))
-    companion[:, 0, :] = -den[:, 1:]
+    companion[:, 0, :] = np.where(ok[:, None], -den[:, 1:], 0.0)
     companion[:, np.arange(1, d), np.arange(d - 1)] = 1.0
-    return np.linalg.eigvals(companion)
+    return np.where(ok[:, None], np.linalg.eigvals(companion), np.nan)
 
 
 class _ReIm:
@@ -350,11 +351,16 @@ class FitProblem:
         rhs = (self._num_basis_t.real_of(w * (_W_GAIN * y_gain))
                + self._num_basis_t.imag_of(w * (_W_PHASE * y_phase)))
         gram = gram.reshape(-1, q, q)
+        # a candidate with a pole on the grid has non-finite sums: its numerator is NaN (J = inf), and the
+        # others are solved without it (LAPACK refuses a batch holding one; measured, GSPO at n = 4, m = 4)
+        ok = np.all(np.isfinite(gram), axis=(1, 2)) & np.all(np.isfinite(rhs), axis=1)
+        c = np.full(rhs.shape, np.nan)
         with np.errstate(all="ignore"):
             try:
-                return np.linalg.solve(gram, rhs[:, :, None])[:, :, 0]
+                c[ok] = np.linalg.solve(gram[ok], rhs[ok][:, :, None])[:, :, 0]
             except np.linalg.LinAlgError:  # a singular candidate: fall back to pseudo-inverses
-                return (np.linalg.pinv(gram) @ rhs[:, :, None])[:, :, 0]
+                c[ok] = (np.linalg.pinv(gram[ok]) @ rhs[ok][:, :, None])[:, :, 0]
+        return c
 
     @staticmethod
     def reflection_from_search(s):
