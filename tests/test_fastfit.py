@@ -154,15 +154,15 @@ def test_at_a_multiple_of_8_the_fit_starts_from_rate_ratio_8_embedded():
 
 def test_the_polish_starts_where_it_is_told_with_many_poles_on_the_margin():
     """At rate ratio 11 the start from rate ratio 8 has most of its 33 poles on the margin circle: clipping every
-    |k| to 1 - 1e-6 (FitProblem.to_free's default) changes its J 30-fold (measured 5.8 to 170), so the polishes
-    clip only as far as J allows."""
+    |k| to 1 - 1e-6 changes its J 30-fold (measured 5.8 to 170), so FitProblem.to_free clips only as far as J
+    allows."""
     options = dict(order=3, T=1e-3, hold_aware=True, max_out_of_band_db=3.0)
     base = FitProblem(integrator(0.8), (1.0, 100.0), rate_ratio=8, **options)
     to = FitProblem(integrator(0.8), (1.0, 100.0), rate_ratio=11, **options)
     theta = starts.by_hold_zero(base, np.asarray(fastfit.warm_starts(base)[0][1]["theta"]), to)
     J = to(theta[None])[0]
-    assert to(to.from_free(to.to_free(theta)[None]))[0] > 10 * J
-    assert to(to.from_free(fastfit._to_free(to, theta, J)[None]))[0] == pytest.approx(J, rel=1e-6)
+    assert to(to.from_free(to.to_free(theta, 1e-6)[None]))[0] > 10 * J
+    assert to(to.from_free(to.to_free(theta)[None]))[0] == pytest.approx(J, rel=1e-6)
     out, J_out, _ = fastfit.lm_polish(to, theta)
     assert J_out < J
 

@@ -74,7 +74,7 @@ def lm_polish(problem, theta, *, max_iter=200, ftol=1e-12, window=(10, 1e-4), h=
     """
     theta = np.asarray(theta, dtype=float)
     J0 = float(problem(theta[None, :])[0])
-    phi = _to_free(problem, theta, J0)
+    phi = problem.to_free(theta)
     D = phi.size
     res = problem.residuals(problem.from_free(phi[None, :]))[0]
     J, nfev, lam = float(res @ res), 2, 1e-3
@@ -134,7 +134,7 @@ def bfgs_polish(problem, theta, *, max_iter=500, gtol=1e-9, h=1e-7):
     """
     theta = np.asarray(theta, dtype=float)
     J0 = float(problem(theta[None, :])[0])
-    phi = _to_free(problem, theta, J0)
+    phi = problem.to_free(theta)
     D = phi.size
     eye, ts = h * np.eye(D), 2.0 ** np.arange(10, -50, -1)
     def value_and_gradient(phi, centre):
@@ -183,19 +183,6 @@ def bfgs_polish(problem, theta, *, max_iter=500, gtol=1e-9, h=1e-7):
     out = problem.from_free(phi)
     J = float(problem(out[None, :])[0])  # alone: a row's J in a batch differs in the last digits
     return (out, J, nfev + 1) if J < J0 else (theta, J0, nfev + 1)
-
-
-def _to_free(problem, theta, J):
-    """``problem.to_free(theta)`` with the reflection coefficients kept off ``|k| = 1`` by 1e-6 or 1e-9, the
-    larger that leaves ``J`` (``theta``'s) within 1e-9 of itself, else by 1e-12: a large clip leaves the
-    polish a slope to move a pole back inward from the margin circle, but with many poles on it, it moves
-    them (measured: rate ratio 11, order 3, 33 poles, J = 5.8 became 170 at 1e-6, and the polish could not
-    start; at 1e-12 J moved by 1.3e-7 of itself)."""
-    for clip in (1e-6, 1e-9):
-        phi = problem.to_free(theta, clip)
-        if problem(problem.from_free(phi[None, :]))[0] <= J * (1 + 1e-9):
-            return phi
-    return problem.to_free(theta, 1e-12)
 
 
 def _centre(problem, phi):

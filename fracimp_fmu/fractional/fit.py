@@ -404,10 +404,22 @@ class FitProblem:
         return evaluate(lambda f: filt.response(f, hold_aware=hold), self.target, self.band, self.K)
 
     # -- the unconstrained space of the local polish -------------------------------------------------
-    def to_free(self, theta, clip=1e-6):
-        # |k| = 1 (a pole on the margin circle, the search box edge) would give an infinite u; 1 - 1e-6
-        # changes J by nothing visible at low m n yet leaves tanh a slope for the polish to move it back
-        # inward (at m n = 33 it can change J 30-fold: fastfit takes a smaller clip there).
+    def to_free(self, theta, clip=None):
+        """The free point ``phi`` of one point ``theta`` (``u = arctanh k``, the numerator as it is).
+
+        ``|k| = 1`` (a pole on the margin circle, the search box's edge) has no finite ``u``: the coefficients
+        are kept off it by ``clip``; by default by 1e-6 or 1e-9, the larger that leaves ``J`` within 1e-9
+        of itself, else by 1e-12. A large clip leaves a polish a slope to move a pole back inward from the
+        circle, but with many poles on it, it moves them (measured: rate ratio 11, order 3, 33 poles, J = 5.8
+        became 170 at 1e-6, and the polish could not start; at 1e-12 J moved by 1.3e-7 of itself).
+        """
+        if clip is None:
+            J = self(np.asarray(theta, dtype=float)[None, :])[0]
+            for clip in (1e-6, 1e-9):
+                phi = self.to_free(theta, clip)
+                if self(self.from_free(phi[None, :]))[0] <= J * (1 + 1e-9):
+                    return phi
+            clip = 1e-12
         phi = np.array(theta, dtype=float)
         phi[self.n :] = np.arctanh(np.clip(phi[self.n :], -1.0 + clip, 1.0 - clip))
         return phi
