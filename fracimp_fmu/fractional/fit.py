@@ -469,7 +469,9 @@ class FitResult:
     Attributes
     ----------
     filter : MultirateFilter
-        The fitted filter, ``scale = target.scale(T)``; stable with the requested pole margin.
+        The fitted filter, ``scale = target.scale(T)``; its fast-rate poles within the margin circle
+        ``|p| <= 1 - pole_margin`` (an optimum often has slow poles on it: ``is_stable(pole_margin)``, strict,
+        may then be False to rounding; ``is_stable()`` holds).
     errors : FitErrors
         Errors in the objective that was fitted (see :attr:`objective`).
     errors_by_objective : dict
