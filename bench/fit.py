@@ -62,7 +62,8 @@ STARTUP = {"r": 0.8, "f_high": 80.0}
 # other rate ratios (3-8 mapped, 16 beyond the map), another input period, order 4.
 STARTUP_OFF_MAP = {**{f"cold rate_ratio {m}": {"r": 0.8, "rate_ratio": m} for m in (3, 4, 5, 8, 11, 16, 32)},
                    "cold T_in 5 ms": {"r": 0.8, "T_in": 5e-3, "f_d": 50.0}, "cold order 4": {"r": 0.8, "order": 4},
-                   "cold order 4, rate_ratio 4": {"r": 0.8, "order": 4, "rate_ratio": 4}}
+                   "cold order 4, rate_ratio 4": {"r": 0.8, "order": 4, "rate_ratio": 4},
+                   "cold order 4, rate_ratio 5": {"r": 0.8, "order": 4, "rate_ratio": 5}}
 REFERENCES_PATH = HERE.parent / "tests" / "data" / "fit_references.json"
 J_TOLERANCE = 1.05  # the fast fit's J at most this times full GSPO's (issue 13)
 STARTUP_FACTOR = 5.0  # a start-up with any admissible filter within this times the shipped default's
@@ -93,7 +94,8 @@ REFERENCES = {
     "r0.8 1-100 n5 m2": ("integrator", 0.8, None, (1.0, 100.0), 5, 2, 1e-3),
     # order 4 above rate ratio 2 (from rate ratio 2 at order 4, or from order 3 at the rate ratio)
     **{f"r{r} 1-100 n4 m3": ("integrator", r, None, (1.0, 100.0), 4, 3, 1e-3) for r in (0.62, 0.83, 1.3)},
-    **{f"r{r} 1-100 n4 m4": ("integrator", r, None, (1.0, 100.0), 4, 4, 1e-3) for r in (0.5, 0.8)},
+    **{f"r{r} 1-100 n4 m4": ("integrator", r, None, (1.0, 100.0), 4, 4, 1e-3) for r in (0.5, 0.62, 0.8, 0.83)},
+    "r0.8 1-100 n4 m5": ("integrator", 0.8, None, (1.0, 100.0), 4, 5, 1e-3),
     **{f"r1.33 0.5-150 n{n} m2": ("integrator", 1.33, None, (0.5, 150.0), n, 2, 1e-3) for n in (2, 3)},
     # beyond the map's rate ratios (from the rate-ratio-8 family)
     **{f"r0.8 1-100 n{n} m{m}": ("integrator", 0.8, None, (1.0, 100.0), n, m, 1e-3)

@@ -103,7 +103,8 @@ SERVED = ["r0.8 1-100 n3 m3", "r0.37 2-80 n3 m3", "r1.33 1-100 n3 m3",  # the ma
           "r0.8 1-100 n4 m2", "r0.5 1-100 n4 m2",  # order 4: the map's exact points, and within their reach
           "r0.62 1-100 n4 m2", "r0.83 1-100 n4 m2",  # (r = 1.13: 1.073x; GSPO's seeds differ by 19 % near it)
           "r0.8 1-100 n5 m2",  # order 5: its points only
-          "r1.3 1-100 n4 m3", "r0.62 1-100 n4 m3"]  # order 4 at rate ratio 3 (r = 0.83: 1.069x)
+          "r1.3 1-100 n4 m3", "r0.62 1-100 n4 m3",  # order 4 at rate ratio 3 (r = 0.83: 1.069x)
+          "r0.5 1-100 n4 m4", "r0.8 1-100 n4 m4", "r0.62 1-100 n4 m4"]  # and at 4 (r = 0.83: 1.065x)
 
 
 def _reference(name):
@@ -192,16 +193,18 @@ def test_a_higher_order_starts_from_the_lower_one_and_is_no_worse():
     assert n4.filter.order == 4 and n4.filter.is_stable() and n4.errors.J <= n3.errors.J * (1 + 1e-6)
 
 
-def test_order_4_above_rate_ratio_3_starts_from_both_neighbours_and_keeps_the_better():
-    """Order 4 at rate ratio 4, r = 0.5: from rate ratio 2 at order 4 (measured J = 0.269) and from order 3 at
-    4 (0.135), the better kept, never worse than order 3. The full GSPO's is 0.114 (stored; at rate ratio 3
-    the order-4 family meets it, at 4 and above issue 13 stays open on it)."""
-    target, band, options = _reference("r0.5 1-100 n4 m4")
+def test_order_4_above_rate_ratio_4_starts_from_4_from_2_and_from_order_3_and_keeps_the_best():
+    """Order 4 at rate ratio 5, r = 0.8: from the order-4 family at rate ratio 4 (the nearest lower rate ratio
+    with a family of the order), from the one at 2, and from order 3 at 5, the best kept, never worse than
+    order 3. Measured: J = 0.193, 1.20x the stored full GSPO's (from rate ratio 2 alone before: 0.283, 1.76x);
+    issue 13 stays open on order 4 above rate ratio 4."""
+    target, band, options = _reference("r0.8 1-100 n4 m5")
     problem = FitProblem(target, band, **options)
-    assert [(m0, n0) for m0, n0, _ in fastfit.neighbours(problem)] == [(2, 4), (4, 3)]
+    assert [(m0, n0) for m0, n0, _ in fastfit.neighbours(problem)] == [(4, 4), (2, 4), (5, 3)]
     res = fastfit.fit_fast(target, band, **options)
     n3 = fastfit.fit_fast(target, band, **{**options, "order": 3})
     assert res.method == "neighbour" and res.errors.J <= n3.errors.J * (1 + 1e-6)
+    assert res.errors.J <= 1.25 * REFERENCES["r0.8 1-100 n4 m5"]["J"], res.errors.J
 
 
 def test_where_no_family_serves_a_problem_no_warm_start_is_offered():

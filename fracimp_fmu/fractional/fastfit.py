@@ -14,7 +14,7 @@ problems a controller meets are close to one already solved, so :func:`fit_fast`
    runs GSPO with the budget of :func:`~.fit.fit_multirate`, then the same polish (route ``"gspo"``).
 
 Where no family of the problem's rate ratio and order is near, the problem's nearest solved neighbour
-(:func:`neighbours`: rate ratio 2 at its order, else a lower order) is followed to its target and band,
+(:func:`neighbours`: a lower rate ratio at its order, else a lower order) is followed to its target and band,
 then moved to its rate ratio and raised to its order by the starts of :mod:`.starts`, each polished
 (route ``"neighbour"``). At rate ratio 2 a higher order is left to GSPO (a raised order 3 reached 2.9x
 its J at order 4). Only where nothing is near (another target kind, a band more than :data:`NEAR_BAND`
@@ -266,25 +266,35 @@ def warm_starts(problem, count=2, *, rate_ratio=None, order=None):
 
 def neighbours(problem):
     """Where no family of ``problem``'s own is near, the solved neighbours to start from: a list of ``(rate
-    ratio, order, point)``, each the nearest point of a near family. The first is that of the first near
-    family among those at rate ratio 8 and the problem's order (for a rate ratio above 8:
-    :func:`~.starts.embed_rate`, :func:`~.starts.by_hold_zero`), at rate ratio 2 and the problem's order, at
-    the problem's rate ratio and a lower order (highest first), at rate ratio 2 and a lower order. Where the
-    first changes the rate ratio, the nearest at the problem's own rate ratio and a lower order follows: each
-    wins somewhere (measured, order 4: at rate ratio 4, ``r`` = 0.8, J 0.186 from rate ratio 2 against 0.411
-    from order 3; ``r`` = 0.5, 0.269 against 0.135; at 3, ``r`` = 1.3, 19.4 against 1.76). Empty at rate
-    ratio 2 itself (there GSPO finds better than a raised order: s^-0.8, order 3 to 4, 2.9x its J).
+    ratio, order, point)``, each the nearest point of a near family.
+
+    The first is that of the first near family among those at the problem's order and a lower rate ratio
+    (the highest first; above 8 only 8, by :func:`~.starts.embed_rate` or :func:`~.starts.by_hold_zero`,
+    and 2), at the problem's rate ratio and a lower order (highest first), at rate ratio 2 and a lower
+    order. Up to rate ratio 8, where the first is at the problem's order and a rate ratio above 2, the
+    nearest at rate ratio 2 and the order follows; where the first changes the rate ratio, the nearest at
+    the problem's own rate ratio and a lower order. Each wins somewhere (measured, order 4, ``r`` = 0.8:
+    at rate ratio 5, J = 0.193 from 4, 0.283 from 2; at 6, 0.228 from 4, 0.629 from 2; at 8, 1.67 from 4,
+    1.55 from 2; at 4 before its family, 0.186 from 2, 0.411 from order 3, and with ``r`` = 0.5 0.269 from
+    2, 0.135 from order 3). Empty at rate ratio 2 itself (there GSPO finds better than a raised order:
+    s^-0.8, order 3 to 4, 2.9x its J).
     """
     if problem.m == 2:
         return []
     lower = range(problem.n - 1, 0, -1)
-    above = [(MARGIN_RATE_RATIO, problem.n)] if problem.m > MARGIN_RATE_RATIO else []
+    # above 8 from 8 or 2 only (from order 4 at 3 to 16 by the hold zeros: J = 55, from 2: 1.67)
+    rates = [MARGIN_RATE_RATIO, 2] if problem.m > MARGIN_RATE_RATIO else range(problem.m - 1, 1, -1)
+    same_order = [(m0, problem.n) for m0 in rates]
     own_rate = [(problem.m, n0) for n0 in lower]
-    first = _first_near(problem, above + [(2, problem.n)] + own_rate + [(2, n0) for n0 in lower])
+    first = _first_near(problem, same_order + own_rate + [(2, n0) for n0 in lower])
     if first is None:
         return []
-    second = _first_near(problem, own_rate) if first[0] != problem.m else None
-    return [first] if second is None else [first, second]
+    found = [first]
+    if 2 < first[0] < problem.m <= MARGIN_RATE_RATIO and first[1] == problem.n:  # and from 2 at the order
+        found += [near for near in [_first_near(problem, [(2, problem.n)])] if near is not None]
+    if first[0] != problem.m:
+        found += [near for near in [_first_near(problem, own_rate)] if near is not None]
+    return found
 
 
 def _first_near(problem, candidates):
@@ -396,8 +406,9 @@ def fit_fast(target, band, *, order=1, rate_ratio=2, T=1e-3, seed=0, hold_aware=
 
 def _neighbour_route(problem, m0, n0, point, label, progress):
     """From the solved ``point`` of the family at rate ratio ``m0`` and order ``n0``: followed to the problem's
-    target and band there, moved to the problem's rate ratio (from 8 to above it, :func:`~.starts.embed_rate`
-    or :func:`~.starts.by_hold_zero`; else :func:`~.starts.rate_starts`, each polished, the best kept), then
+    target and band there, moved to the problem's rate ratio (from rate ratio 2 :func:`~.starts.rate_starts`;
+    from 3 or more :func:`~.starts.embed_rate` to a multiple, else :func:`~.starts.by_hold_zero`, and up to
+    rate ratio 8 the rate_starts too; each polished, the best kept), then
     raised to its order (:func:`~.starts.order_starts`, the same); returns ``(theta, J, nfev)``. The point
     is followed inside the family's margin (the default at ``m0``) unless ``problem`` has its own."""
     options = dict(T=problem.T, hold_aware=problem.hold_aware, K=problem.K,
@@ -410,10 +421,11 @@ def _neighbour_route(problem, m0, n0, point, label, progress):
         if m0 != problem.m:
             moved = FitProblem(problem.target, problem.band, order=n0, rate_ratio=problem.m,
                                pole_margin=problem.pole_margin, **options)
-            if m0 == MARGIN_RATE_RATIO < problem.m:
-                starts = [(embed_rate if problem.m % m0 == 0 else by_hold_zero)(base, theta, moved)]
-            else:
+            if m0 == 2:
                 starts = rate_starts(base, theta, problem.m)
+            else:  # from 8 to above it this start alone: each polish there moves 9 n coefficients or more
+                starts = [(embed_rate if problem.m % m0 == 0 else by_hold_zero)(base, theta, moved)]
+                starts += rate_starts(base, theta, problem.m) if problem.m <= MARGIN_RATE_RATIO else []
             (theta, J), n = _best_of(moved, starts, shown)
             nfev, base = nfev + n, moved
         if n0 != problem.n:
@@ -454,7 +466,8 @@ FAMILIES = (
     ("integrator", None, (1e-3, 0.5), 2, (1, 2, 3, 4), False, None),
     ("lowpass", 10.0, (1e-3, 0.1), 2, (3,), True, None),
     ("integrator", None, (1e-3, 0.1), 3, (3,), True, 3.0),  # rate_ratio 3, the FMUs' default order
-    ("integrator", None, (1e-3, 0.1), 3, (4,), True, 3.0),  # and order 4 (EXACT)
+    ("integrator", None, (1e-3, 0.1), 3, (4,), True, 3.0),  # and order 4 (EXACT), also at rate ratio 4
+    ("integrator", None, (1e-3, 0.1), 4, (4,), True, 3.0),
     # The FMUs' objective at rate ratios 3-8, seeded by fit_fast's neighbour route from rate ratio 2
     ("integrator", None, (1e-3, 0.1), 3, (1, 2), True, 3.0),
     *(("integrator", None, (1e-3, 0.1), m, (1, 2, 3), True, 3.0) for m in range(4, 9)),
@@ -479,7 +492,8 @@ def _grid(kind, step=_R_STEP):
 def regenerate_family(kind, tau_norm, band_norm, m, n, hold_aware, oob, *, progress=True):
     """One family of the map: GSPO at the grid's ends, next to 1 and at the multiples of 0.25, then a
     continuation sweep along the grid up and one down (each point keeps the best solution reached), then
-    :func:`bridge_family`. Returns the family dict.
+    :func:`bridge_family`; in the spans of :data:`GSPO_EVERY_POINT`, :func:`gspo_points` and a bridge again.
+    Returns the family dict.
 
     At a rate ratio other than 2 the seeds are :func:`fit_fast`'s (its neighbour route from rate ratio 2
     matched or beat the full GSPO at rate ratios 4-8, 20-40x faster), 0.15 apart (0.45 apart, the sweeps
@@ -524,8 +538,11 @@ def regenerate_family(kind, tau_norm, band_norm, m, n, hold_aware, oob, *, progr
                          "order": n, "hold_aware": hold_aware, "max_out_of_band_db": oob,
                          "points": [{"x": x, "theta": b[0].tolist(), "J": b[1]} for x, b in zip(xs, best)]},
                         reach=5 if m == 2 else 2, progress=progress)
-    for lo, hi, seeds in GSPO_EVERY_POINT.get((tuple(band_norm), m, n), ()):
+    spans = GSPO_EVERY_POINT.get((tuple(band_norm), m, n), ())
+    for lo, hi, seeds in spans:
         fam = gspo_points(fam, lo, hi, seeds=seeds, progress=progress)
+    if spans:  # and GSPO's points continued to their neighbours (order 4 at rate ratio 4: 10 of 38 better, to 1.3 %)
+        fam = bridge_family(fam, reach=5 if m == 2 else 2, progress=progress)
     return fam if exact is None else {**fam, "exact": exact[1]}
 
 
@@ -535,9 +552,10 @@ def regenerate_family(kind, tau_norm, band_norm, m, n, hold_aware, oob, *, progr
 # at 0.83, 1.08x at 1.13; from the 0.025 grid within 0.0125: 1.002x, 1.002x, 1.07x; across a band, r = 0.37
 # on 2-80 Hz: 1.43x DE's J); order 5 only at its points (within 0.0125: 1.045x at 0.62, 1.11x at 0.83, 1.06x at
 # 1.13); order 4 at rate ratio 3 within 0.025 (0.983x at 0.62, 1.069x at 0.83; from order 3 or rate ratio 2,
-# 12.7x at 1.3). {(band_norm, rate ratio, order): (step, reach)}
+# 12.7x at 1.3), and at 4 (1.020x at 0.62, 1.065x at 0.83; from the neighbours, 1.44x at 0.8; continued along
+# r, J 30 at 1.95 where GSPO finds 0.86). {(band_norm, rate ratio, order): (step, reach)}
 EXACT = {((1e-3, 0.1), 2, 4): (0.025, 0.0125), ((1e-3, 0.1), 2, 5): (0.025, 0.0),
-         ((1e-3, 0.1), 3, 4): (0.05, 0.025)}
+         ((1e-3, 0.1), 3, 4): (0.05, 0.025), ((1e-3, 0.1), 4, 4): (0.05, 0.025)}
 # Families where GSPO at every grid point in (lo, hi), with each of the seeds, found what the seeds and sweeps
 # did not (measured: T_in = 0.1 ms, r = 0.8, J 1.12x GSPO's, 1.000x after; rate ratio 3, r = 1.35: 2.88 to
 # 2.12; order 4, seeds 1 and 2 against 0 alone: r = 1.2 0.053 to 0.049, 1.225 0.068 to 0.057).
@@ -545,7 +563,7 @@ EXACT = {((1e-3, 0.1), 2, 4): (0.025, 0.0125), ((1e-3, 0.1), 2, 5): (0.025, 0.0)
 GSPO_EVERY_POINT = {((1e-4, 1e-2), 2, 3): ((0.0, 2.0, (0,)),), ((1e-3, 0.1), 3, 3): ((1.12, 1.57, (0,)),),
                     ((1e-3, 0.1), 2, 4): ((0.0, 2.0, (0,)), (1.0, 1.4, (1, 2))),
                     ((1e-3, 0.1), 2, 5): ((0.0, 2.0, (0,)),), ((5e-4, 0.15), 2, 3): ((0.0, 2.0, (0,)),),
-                    ((1e-3, 0.1), 3, 4): ((0.0, 2.0, (0,)),)}
+                    ((1e-3, 0.1), 3, 4): ((0.0, 2.0, (0,)),), ((1e-3, 0.1), 4, 4): ((0.0, 2.0, (0,)),)}
 
 
 def gspo_points(fam, lo, hi, seeds=(0,), progress=True):
