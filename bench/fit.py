@@ -96,7 +96,10 @@ REFERENCES = {
     **{f"r{r} 1-100 n4 m3": ("integrator", r, None, (1.0, 100.0), 4, 3, 1e-3) for r in (0.62, 0.83, 1.3)},
     **{f"r{r} 1-100 n4 m4": ("integrator", r, None, (1.0, 100.0), 4, 4, 1e-3) for r in (0.5, 0.62, 0.8, 0.83)},
     "r0.8 1-100 n4 m5": ("integrator", 0.8, None, (1.0, 100.0), 4, 5, 1e-3),
-    **{f"r1.33 0.5-150 n{n} m2": ("integrator", 1.33, None, (0.5, 150.0), n, 2, 1e-3) for n in (2, 3)},
+    **{f"r1.33 0.5-150 n{n} m2": ("integrator", 1.33, None, (0.5, 150.0), n, 2, 1e-3) for n in (2, 3, 4)},
+    # order 4 at other input periods (off the 0.05 grid of its families there)
+    **{f"r{r} 1-100 n4 m2 T{label}": ("integrator", r, None, (1.0, 100.0), 4, 2, T)
+       for r, label, T in ((0.83, "5ms", 5e-3), (0.62, "2.5ms", 2.5e-3), (0.83, "0.1ms", 1e-4))},
     # beyond the map's rate ratios (from the rate-ratio-8 family)
     **{f"r0.8 1-100 n{n} m{m}": ("integrator", 0.8, None, (1.0, 100.0), n, m, 1e-3)
        for n, m in ((1, 11), (1, 12), (1, 16), (2, 10), (2, 11), (2, 16), (3, 9))},

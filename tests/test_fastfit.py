@@ -104,7 +104,8 @@ SERVED = ["r0.8 1-100 n3 m3", "r0.37 2-80 n3 m3", "r1.33 1-100 n3 m3",  # the ma
           "r0.62 1-100 n4 m2", "r0.83 1-100 n4 m2",  # (r = 1.13: 1.073x; GSPO's seeds differ by 19 % near it)
           "r0.8 1-100 n5 m2",  # order 5: its points only
           "r1.3 1-100 n4 m3", "r0.62 1-100 n4 m3",  # order 4 at rate ratio 3 (r = 0.83: 1.069x)
-          "r0.5 1-100 n4 m4", "r0.8 1-100 n4 m4", "r0.62 1-100 n4 m4"]  # and at 4 (r = 0.83: 1.065x)
+          "r0.5 1-100 n4 m4", "r0.8 1-100 n4 m4", "r0.62 1-100 n4 m4",  # and at 4 (r = 0.83: 1.065x)
+          "r0.83 1-100 n4 m2 T5ms", "r0.62 1-100 n4 m2 T2.5ms", "r0.83 1-100 n4 m2 T0.1ms"]  # other T_in
 
 
 def _reference(name):

@@ -63,7 +63,7 @@ FIT_SEED = 0
 # What a fit of a key comes out as; part of a cache entry's file name, so a new version never reads an older
 # one's entries (2: the default pole margin above rate ratio 8, fit.default_pole_margin, J 10x lower at 16;
 # 3: order 4 at rate ratio 4 from its own family, above 4 from it, J 1.44x -> 1.00x GSPO's at 4, 1.76x -> 1.20x
-# at 5).
+# at 5; order 4 at T_in = 0.1, 2.5, 5 ms from families, 0.57-0.99x).
 FIT_VERSION = 3
 # A cached entry's recorded J must match the recomputed one to this relative tolerance.
 _J_RTOL = 1e-6

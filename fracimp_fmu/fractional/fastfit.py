@@ -456,6 +456,8 @@ def _gspo_route(problem, seed, started, progress, warm=None):
 
 
 # -- making the map (build time) -------------------------------------------------------------------------
+# The FMUs' band 1-100 Hz at T_in = 0.1, 2.5 and 5 ms, and 0.5-150 Hz at 1 ms (in f T).
+_OTHER_BANDS = ((1e-4, 1e-2), (2.5e-3, 0.25), (5e-3, 0.5), (5e-4, 0.15))
 # The mapped families: (kind, tau_norm, band_norm, rate ratio, orders, objective, out-of-band limit).
 # The FMUs' default band, objective and limit (fractional.cache; the DOB's Q filter: no limit, tau_q / T =
 # 10), and the paper's three bands in the paper's objective (fast-rate, no limit).
@@ -475,10 +477,11 @@ FAMILIES = (
     # continued, and J jumps 10-100x between neighbours over r = 1.55-1.9)
     ("integrator", None, (1e-3, 0.1), 2, (4, 5), True, 3.0),
     # The FMUs' objective for other input periods (T_in = 0.1, 2.5 and 5 ms on 1-100 Hz)
-    *(("integrator", None, band_norm, 2, (1, 2, 3), True, 3.0) for band_norm in ((1e-4, 1e-2), (2.5e-3, 0.25),
-                                                                                  (5e-3, 0.5))),
+    *(("integrator", None, band_norm, 2, (1, 2, 3), True, 3.0) for band_norm in _OTHER_BANDS[:3]),
     # A wide band, 0.5-150 Hz at T_in = 1 ms (continued from 1-100 Hz, r = 1.33 landed at 2x GSPO's J)
     ("integrator", None, (5e-4, 0.15), 2, (1, 2, 3), True, 3.0),
+    # Order 4 on those bands (EXACT)
+    *(("integrator", None, band_norm, 2, (4,), True, 3.0) for band_norm in _OTHER_BANDS),
 )
 
 
@@ -553,9 +556,12 @@ def regenerate_family(kind, tau_norm, band_norm, m, n, hold_aware, oob, *, progr
 # on 2-80 Hz: 1.43x DE's J); order 5 only at its points (within 0.0125: 1.045x at 0.62, 1.11x at 0.83, 1.06x at
 # 1.13); order 4 at rate ratio 3 within 0.025 (0.983x at 0.62, 1.069x at 0.83; from order 3 or rate ratio 2,
 # 12.7x at 1.3), and at 4 (1.020x at 0.62, 1.065x at 0.83; from the neighbours, 1.44x at 0.8; continued along
-# r, J 30 at 1.95 where GSPO finds 0.86). {(band_norm, rate ratio, order): (step, reach)}
+# r, J 30 at 1.95 where GSPO finds 0.86); order 4 at T_in = 0.1, 2.5, 5 ms and on 0.5-150 Hz within 0.025 (0.993x,
+# 0.574x, 0.990x off the grid; bridging lowered GSPO's points by up to 2.8x). {(band_norm, rate ratio, order):
+# (step, reach)}
 EXACT = {((1e-3, 0.1), 2, 4): (0.025, 0.0125), ((1e-3, 0.1), 2, 5): (0.025, 0.0),
-         ((1e-3, 0.1), 3, 4): (0.05, 0.025), ((1e-3, 0.1), 4, 4): (0.05, 0.025)}
+         ((1e-3, 0.1), 3, 4): (0.05, 0.025), ((1e-3, 0.1), 4, 4): (0.05, 0.025),
+         **{(band_norm, 2, 4): (0.05, 0.025) for band_norm in _OTHER_BANDS}}
 # Families where GSPO at every grid point in (lo, hi), with each of the seeds, found what the seeds and sweeps
 # did not (measured: T_in = 0.1 ms, r = 0.8, J 1.12x GSPO's, 1.000x after; rate ratio 3, r = 1.35: 2.88 to
 # 2.12; order 4, seeds 1 and 2 against 0 alone: r = 1.2 0.053 to 0.049, 1.225 0.068 to 0.057).
@@ -563,7 +569,8 @@ EXACT = {((1e-3, 0.1), 2, 4): (0.025, 0.0125), ((1e-3, 0.1), 2, 5): (0.025, 0.0)
 GSPO_EVERY_POINT = {((1e-4, 1e-2), 2, 3): ((0.0, 2.0, (0,)),), ((1e-3, 0.1), 3, 3): ((1.12, 1.57, (0,)),),
                     ((1e-3, 0.1), 2, 4): ((0.0, 2.0, (0,)), (1.0, 1.4, (1, 2))),
                     ((1e-3, 0.1), 2, 5): ((0.0, 2.0, (0,)),), ((5e-4, 0.15), 2, 3): ((0.0, 2.0, (0,)),),
-                    ((1e-3, 0.1), 3, 4): ((0.0, 2.0, (0,)),), ((1e-3, 0.1), 4, 4): ((0.0, 2.0, (0,)),)}
+                    ((1e-3, 0.1), 3, 4): ((0.0, 2.0, (0,)),), ((1e-3, 0.1), 4, 4): ((0.0, 2.0, (0,)),),
+                    **{(band_norm, 2, 4): ((0.0, 2.0, (0,)),) for band_norm in _OTHER_BANDS}}
 
 
 def gspo_points(fam, lo, hi, seeds=(0,), progress=True):
