@@ -149,7 +149,8 @@ def test_at_a_multiple_of_8_the_fit_starts_from_rate_ratio_8_embedded():
     assert (m0, n0, point["x"]) == (8, 3, 0.8)
     res = fastfit.fit_fast(integrator(0.8), (1.0, 100.0), order=3, rate_ratio=16, T=1e-3, hold_aware=True,
                            max_out_of_band_db=3.0)
-    assert res.method == "neighbour" and res.filter.is_stable(res.pole_margin) and res.filter.rate_ratio == 16
+    assert res.method == "neighbour" and res.filter.rate_ratio == 16
+    assert res.filter.is_stable(res.pole_margin * (1 - 1e-4))  # within the margin circle (its poles may be on it)
     assert res.pole_margin == pytest.approx(5e-4, rel=1e-3)
     assert res.errors.J <= 1.1 * REFERENCES["r0.8 1-100 n3 m8"]["J"], res.errors.J
 
@@ -235,7 +236,8 @@ def test_beyond_rate_ratio_8_a_fit_starts_from_rate_ratio_8_by_hold_zero(m):
     assert (m0, n0, point["x"]) == (8, 3, 0.8)
     res = fastfit.fit_fast(integrator(0.8), (1.0, 100.0), order=3, rate_ratio=m, T=1e-3, hold_aware=True,
                            max_out_of_band_db=3.0)
-    assert res.method == "neighbour" and res.filter.is_stable(res.pole_margin) and res.filter.rate_ratio == m
+    assert res.method == "neighbour" and res.filter.rate_ratio == m
+    assert res.filter.is_stable(res.pole_margin * (1 - 1e-4))  # within the margin circle (its poles may be on it)
     assert res.errors.J <= 1.1 * REFERENCES["r0.8 1-100 n3 m8"]["J"], res.errors.J
 
 
