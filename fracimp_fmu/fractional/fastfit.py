@@ -291,10 +291,10 @@ def neighbours(problem):
         return []
     found = [first]
     if 2 < first[0] < problem.m <= MARGIN_RATE_RATIO and first[1] == problem.n:  # and from 2 at the order
-        found += [near for near in [_first_near(problem, [(2, problem.n)])] if near is not None]
+        found.append(_first_near(problem, [(2, problem.n)]))
     if first[0] != problem.m:
-        found += [near for near in [_first_near(problem, own_rate)] if near is not None]
-    return found
+        found.append(_first_near(problem, own_rate))
+    return [near for near in found if near is not None]
 
 
 def _first_near(problem, candidates):
